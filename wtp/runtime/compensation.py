@@ -20,6 +20,58 @@ point and rotated to base axes, then passed through a soft deadband:
   invariant; kept for compatibility with other tools).
 
 ``model="static"`` is the gravity-only baseline (a = α = ω = 0 in the load).
+
+Compiled kernel (see :mod:`wtp._jit`)
+-------------------------------------
+The per-cycle arithmetic is one kernel, :func:`compensate`, also callable
+from another ``@kernel`` (the controller's fused cycle)::
+
+    compensate(params, raw6, bRs, a3, alpha3, omega3, g3, out) -> int
+
+- ``params``: (N_PARAMS,) float64, the compensator's settings, built by
+  :class:`Compensator` and held in ``Compensator.kernel_params``:
+
+  ====================  =====  =============================================
+  name                  index  content
+  ====================  =====  =============================================
+  P_PHI                 0..9   φ = (m, hx, hy, hz, Ixx, Ixy, Ixz, Iyy, Iyz,
+                               Izz), sensor frame (wtp.calib.regressor)
+  P_BIAS                10..15 bias b [N, N·m], sensor frame
+  P_HANDLE              16..18 handle origin in the sensor frame [m]
+  P_DB_FORCE            19     force dead zone d [N]
+  P_DB_FORCE_BAND       20     force band w [N]
+  P_DB_TORQUE           21     torque dead zone [N·m]
+  P_DB_TORQUE_BAND      22     torque band [N·m]
+  P_DB_MODE             23     DB_OFF (0), DB_NORM (1), DB_PER_AXIS (2)
+  P_MODEL               24     MODEL_DYNAMIC (0), MODEL_STATIC (1)
+  ====================  =====  =============================================
+
+- ``raw6``: (6,) raw wrench, sensor frame, load convention [N, N·m];
+  ``bRs``: (3, 3) rotation of the sensor frame in base; ``a3``, ``alpha3``,
+  ``omega3``: (3,) linear acceleration of the sensor origin, angular
+  acceleration and velocity, sensor axes (ignored by the static model);
+  ``g3``: (3,) gravity in base. All float64, C-contiguous.
+- ``out``: (N_OUT,) float64, written (the :class:`ContactWrench` fields):
+
+  ====================  =====  =============================================
+  O_LOAD                0..5   load_in_sensor (−V·φ)
+  O_IN_SENSOR           6..11  in_sensor (contact, sensor frame, origin)
+  O_AT_HANDLE           12..17 at_handle_in_base
+  O_FILTERED            18..23 filtered (after the deadband)
+  O_FORCE_NORM          24     force_norm of at_handle_in_base [N]
+  O_TORQUE_NORM         25     torque_norm of at_handle_in_base [N·m]
+  ====================  =====  =============================================
+
+- returns ``OK`` (0), or ``NOT_FINITE`` (1) when the outputs are not all
+  finite (a NaN/inf input); the outputs are written anyway, as before.
+
+Helpers, also kernels: :func:`deadband_scalar` (= :func:`soft_deadband`)
+and :func:`deadband3` (3 floats in, a tuple of 3 floats out).
+:func:`soft_deadband` and :func:`deadband_vector` are the public
+interpreted-callable forms. :class:`Compensator` owns ``kernel_params``,
+``kernel_out`` and input buffers, and converts ``kernel_out`` to the
+:class:`ContactWrench` tuples; :func:`compensate_series` runs the same
+kernel on every sample of a recording.
 """
 
 from __future__ import annotations
@@ -30,6 +82,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wtp._jit import kernel
 from wtp.frames import check_rotation
 
 if TYPE_CHECKING:  # the profile dataclasses are an edge layer: types only
@@ -43,9 +96,68 @@ __all__ = [
     "soft_deadband",
     "deadband_vector",
     "compensate_series",
+    "compensate",
+    "deadband_scalar",
+    "deadband3",
+    "N_PARAMS",
+    "N_OUT",
 ]
 
 MODELS = ("dynamic", "static")
+
+# kernel_params layout (see the module docstring)
+P_PHI = 0
+P_BIAS = 10
+P_HANDLE = 16
+P_DB_FORCE = 19
+P_DB_FORCE_BAND = 20
+P_DB_TORQUE = 21
+P_DB_TORQUE_BAND = 22
+P_DB_MODE = 23
+P_MODEL = 24
+N_PARAMS = 25
+DB_OFF = 0
+DB_NORM = 1
+DB_PER_AXIS = 2
+MODEL_DYNAMIC = 0
+MODEL_STATIC = 1
+# kernel output layout
+O_LOAD = 0
+O_IN_SENSOR = 6
+O_AT_HANDLE = 12
+O_FILTERED = 18
+O_FORCE_NORM = 24
+O_TORQUE_NORM = 25
+N_OUT = 26
+# status codes of compensate
+OK = 0
+NOT_FINITE = 1
+
+
+@kernel
+def deadband_scalar(x, dead, band):
+    """Kernel of :func:`soft_deadband` (same arguments, a float out)."""
+    n = -x if x < 0.0 else x
+    if n <= dead:
+        return 0.0
+    if n < dead + band:
+        s = (n - dead) * (n - dead) / (2.0 * band)
+    else:
+        s = n - dead - 0.5 * band
+    return -s if x < 0.0 else s
+
+
+@kernel
+def deadband3(vx, vy, vz, dead, band, per_axis):
+    """Kernel of :func:`deadband_vector`: a tuple of 3 floats out."""
+    if per_axis:
+        return (deadband_scalar(vx, dead, band), deadband_scalar(vy, dead, band),
+                deadband_scalar(vz, dead, band))
+    n = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if n <= dead:
+        return (0.0, 0.0, 0.0)
+    k = deadband_scalar(n, dead, band) / n
+    return (vx * k, vy * k, vz * k)
 
 
 def soft_deadband(x: float, dead: float, band: float) -> float:
@@ -60,14 +172,7 @@ def soft_deadband(x: float, dead: float, band: float) -> float:
     Returns:
         ``sign(x)·s(|x|)`` with ``s`` as in the module docstring.
     """
-    n = -x if x < 0.0 else x
-    if n <= dead:
-        return 0.0
-    if n < dead + band:
-        s = (n - dead) * (n - dead) / (2.0 * band)
-    else:
-        s = n - dead - 0.5 * band
-    return -s if x < 0.0 else s
+    return deadband_scalar(float(x), float(dead), float(band))
 
 
 def deadband_vector(vx: float, vy: float, vz: float, dead: float, band: float,
@@ -77,14 +182,116 @@ def deadband_vector(vx: float, vy: float, vz: float, dead: float, band: float,
     Returns:
         (3,) tuple of floats.
     """
-    if per_axis:
-        return (soft_deadband(vx, dead, band), soft_deadband(vy, dead, band),
-                soft_deadband(vz, dead, band))
-    n = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if n <= dead:
-        return (0.0, 0.0, 0.0)
-    k = soft_deadband(n, dead, band) / n
-    return (vx * k, vy * k, vz * k)
+    return deadband3(float(vx), float(vy), float(vz), float(dead), float(band),
+                     bool(per_axis))
+
+
+@kernel
+def compensate(params, raw6, bRs, a3, alpha3, omega3, g3, out):
+    """One compensation cycle (layouts in the module docstring).
+
+    Args:
+        params: (N_PARAMS,) settings (``Compensator.kernel_params``).
+        raw6: (6,) raw wrench, sensor frame, load convention [N, N·m].
+        bRs: (3, 3) rotation of the sensor frame in base.
+        a3, alpha3, omega3: (3,) sensor-frame motion [m/s², rad/s², rad/s].
+        g3: (3,) gravity in base [m/s²].
+        out: (N_OUT,) written: load, in_sensor, at_handle_in_base, filtered,
+            force_norm, torque_norm.
+
+    Returns:
+        OK (0), or NOT_FINITE (1) if an output is not finite.
+    """
+    r00, r01, r02 = bRs[0, 0], bRs[0, 1], bRs[0, 2]
+    r10, r11, r12 = bRs[1, 0], bRs[1, 1], bRs[1, 2]
+    r20, r21, r22 = bRs[2, 0], bRs[2, 1], bRs[2, 2]
+    gx, gy, gz = g3[0], g3[1], g3[2]
+    gsx = r00 * gx + r10 * gy + r20 * gz
+    gsy = r01 * gx + r11 * gy + r21 * gz
+    gsz = r02 * gx + r12 * gy + r22 * gz
+    # −V(a, α, ω, g)·φ: the arithmetic of wtp.calib.regressor.load_wrench,
+    # term for term
+    m = params[P_PHI]
+    hx, hy, hz = params[P_PHI + 1], params[P_PHI + 2], params[P_PHI + 3]
+    ixx, ixy, ixz = params[P_PHI + 4], params[P_PHI + 5], params[P_PHI + 6]
+    iyy, iyz, izz = params[P_PHI + 7], params[P_PHI + 8], params[P_PHI + 9]
+    if params[P_MODEL] == MODEL_STATIC:
+        ax, ay, az = 0.0 - gsx, 0.0 - gsy, 0.0 - gsz
+        bx = by = bz = wx = wy = wz = 0.0
+    else:
+        ax, ay, az = a3[0] - gsx, a3[1] - gsy, a3[2] - gsz
+        bx, by, bz = alpha3[0], alpha3[1], alpha3[2]
+        wx, wy, wz = omega3[0], omega3[1], omega3[2]
+    wh_x, wh_y, wh_z = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
+    lfx = m * ax + (by * hz - bz * hy) + (wy * wh_z - wz * wh_y)
+    lfy = m * ay + (bz * hx - bx * hz) + (wz * wh_x - wx * wh_z)
+    lfz = m * az + (bx * hy - by * hx) + (wx * wh_y - wy * wh_x)
+    iw_x = ixx * wx + ixy * wy + ixz * wz
+    iw_y = ixy * wx + iyy * wy + iyz * wz
+    iw_z = ixz * wx + iyz * wy + izz * wz
+    ltx = (ixx * bx + ixy * by + ixz * bz) + (wy * iw_z - wz * iw_y) + (hy * az - hz * ay)
+    lty = (ixy * bx + iyy * by + iyz * bz) + (wz * iw_x - wx * iw_z) + (hz * ax - hx * az)
+    ltz = (ixz * bx + iyz * by + izz * bz) + (wx * iw_y - wy * iw_x) + (hx * ay - hy * ax)
+    out[O_LOAD] = -lfx
+    out[O_LOAD + 1] = -lfy
+    out[O_LOAD + 2] = -lfz
+    out[O_LOAD + 3] = -ltx
+    out[O_LOAD + 4] = -lty
+    out[O_LOAD + 5] = -ltz
+    fx = raw6[0] - params[P_BIAS] - (-lfx)
+    fy = raw6[1] - params[P_BIAS + 1] - (-lfy)
+    fz = raw6[2] - params[P_BIAS + 2] - (-lfz)
+    tx = raw6[3] - params[P_BIAS + 3] - (-ltx)
+    ty = raw6[4] - params[P_BIAS + 4] - (-lty)
+    tz = raw6[5] - params[P_BIAS + 5] - (-ltz)
+    out[O_IN_SENSOR] = fx
+    out[O_IN_SENSOR + 1] = fy
+    out[O_IN_SENSOR + 2] = fz
+    out[O_IN_SENSOR + 3] = tx
+    out[O_IN_SENSOR + 4] = ty
+    out[O_IN_SENSOR + 5] = tz
+    # about the handle point: τ_h = τ_s − p × f (sensor axes)
+    px, py, pz = params[P_HANDLE], params[P_HANDLE + 1], params[P_HANDLE + 2]
+    thx = tx - (py * fz - pz * fy)
+    thy = ty - (pz * fx - px * fz)
+    thz = tz - (px * fy - py * fx)
+    # base axes
+    Fx = r00 * fx + r01 * fy + r02 * fz
+    Fy = r10 * fx + r11 * fy + r12 * fz
+    Fz = r20 * fx + r21 * fy + r22 * fz
+    Tx = r00 * thx + r01 * thy + r02 * thz
+    Ty = r10 * thx + r11 * thy + r12 * thz
+    Tz = r20 * thx + r21 * thy + r22 * thz
+    out[O_AT_HANDLE] = Fx
+    out[O_AT_HANDLE + 1] = Fy
+    out[O_AT_HANDLE + 2] = Fz
+    out[O_AT_HANDLE + 3] = Tx
+    out[O_AT_HANDLE + 4] = Ty
+    out[O_AT_HANDLE + 5] = Tz
+    fn = math.sqrt(Fx * Fx + Fy * Fy + Fz * Fz)
+    tn = math.sqrt(Tx * Tx + Ty * Ty + Tz * Tz)
+    out[O_FORCE_NORM] = fn
+    out[O_TORQUE_NORM] = tn
+    mode = params[P_DB_MODE]
+    if mode == DB_OFF:
+        f0, f1, f2, t0, t1, t2 = Fx, Fy, Fz, Tx, Ty, Tz
+    else:
+        per_axis = mode == DB_PER_AXIS
+        f0, f1, f2 = deadband3(Fx, Fy, Fz, params[P_DB_FORCE], params[P_DB_FORCE_BAND],
+                               per_axis)
+        t0, t1, t2 = deadband3(Tx, Ty, Tz, params[P_DB_TORQUE], params[P_DB_TORQUE_BAND],
+                               per_axis)
+    out[O_FILTERED] = f0
+    out[O_FILTERED + 1] = f1
+    out[O_FILTERED + 2] = f2
+    out[O_FILTERED + 3] = t0
+    out[O_FILTERED + 4] = t1
+    out[O_FILTERED + 5] = t2
+    s = fn + tn + out[O_LOAD] + out[O_LOAD + 1] + out[O_LOAD + 2] + out[O_LOAD + 3] \
+        + out[O_LOAD + 4] + out[O_LOAD + 5] + f0 + f1 + f2 + t0 + t1 + t2
+    if not math.isfinite(s):
+        return NOT_FINITE
+    return OK
 
 
 @dataclass(slots=True)
@@ -116,11 +323,6 @@ def _vector(name: str, v, n: int) -> np.ndarray:
     return a
 
 
-def _floats(v):
-    """Python numbers from an ndarray; lists and tuples pass through."""
-    return v.tolist() if type(v) is np.ndarray else v
-
-
 class Compensator:
     """Raw wrench → contact wrench at the handle, every cycle.
 
@@ -138,10 +340,16 @@ class Compensator:
         ValueError: wrong shapes, non-finite values, a non-rotation in
             ``sensor_M_handle``, negative deadband widths, unknown model.
 
+    Attributes:
+        kernel_params: (N_PARAMS,) float64, the settings for
+            :func:`compensate` (layout in the module docstring); built here,
+            not changed afterwards.
+        kernel_out: (N_OUT,) float64, :func:`compensate`'s output of the
+            last :meth:`step`.
+
     Notes:
         :meth:`step` returns ``self.output``; its fields are tuples of
-        floats, replaced every cycle (cheaper in CPython than writing into
-        small numpy arrays, and safe to keep).
+        floats, replaced every cycle (safe to keep).
     """
 
     def __init__(self, phi, bias, sensor_M_handle, deadband: "DeadbandSettings | None" = None,
@@ -162,10 +370,31 @@ class Compensator:
                     raise ValueError(f"deadband.{name} must be ≥ 0, got {v!r}")
         self.deadband = deadband
         self.model = model
-        self._phi = tuple(self.phi.tolist())
-        self._bias = tuple(self.bias.tolist())
-        self._handle = tuple(sMh[:3, 3].tolist())
-        self._static = model == "static"
+        p = np.zeros(N_PARAMS)
+        p[P_PHI:P_PHI + 10] = self.phi
+        p[P_BIAS:P_BIAS + 6] = self.bias
+        p[P_HANDLE:P_HANDLE + 3] = sMh[:3, 3]
+        if deadband is None:
+            p[P_DB_MODE] = DB_OFF
+        else:
+            p[P_DB_FORCE] = deadband.force
+            p[P_DB_FORCE_BAND] = deadband.force_band
+            p[P_DB_TORQUE] = deadband.torque
+            p[P_DB_TORQUE_BAND] = deadband.torque_band
+            p[P_DB_MODE] = DB_PER_AXIS if deadband.per_axis else DB_NORM
+        p[P_MODEL] = MODEL_STATIC if model == "static" else MODEL_DYNAMIC
+        self.kernel_params = p
+        self.kernel_out = np.zeros(N_OUT)
+        self._raw = np.zeros(6)
+        self._R = np.eye(3)
+        self._a = np.zeros(3)
+        self._alpha = np.zeros(3)
+        self._omega = np.zeros(3)
+        self._g = np.zeros(3)
+        # warm-up: compile (or load from the cache) outside any control loop
+        compensate(p, self._raw, self._R, self._a, self._alpha, self._omega, self._g,
+                   self.kernel_out)
+        self.kernel_out[:] = 0.0
         self.output = ContactWrench()
 
     @classmethod
@@ -182,7 +411,7 @@ class Compensator:
         return self.step(raw_wrench, bRs, a, alpha, omega, g_base).in_sensor
 
     def step(self, raw_wrench, bRs, a, alpha, omega, g_base) -> ContactWrench:
-        """One cycle.
+        """One cycle (runs :func:`compensate`).
 
         Args:
             raw_wrench: (6,) raw reading, sensor frame, load convention [N, N·m].
@@ -195,68 +424,29 @@ class Compensator:
         Returns:
             ``self.output`` (:class:`ContactWrench`), updated.
         """
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (
-            bRs.tolist() if isinstance(bRs, np.ndarray) else bRs)
-        gx, gy, gz = _floats(g_base)
-        g_s = (r00 * gx + r10 * gy + r20 * gz,
-               r01 * gx + r11 * gy + r21 * gz,
-               r02 * gx + r12 * gy + r22 * gz)
-        # −V(a, α, ω, g)·φ on floats: the arithmetic of
-        # wtp.calib.regressor.load_wrench, term for term (same results to the
-        # bit), without its float conversions and array
-        m, hx, hy, hz, ixx, ixy, ixz, iyy, iyz, izz = self._phi
-        if self._static:
-            ax, ay, az = 0.0 - g_s[0], 0.0 - g_s[1], 0.0 - g_s[2]
-            bx = by = bz = wx = wy = wz = 0.0
-        else:
-            a = _floats(a)
-            ax, ay, az = a[0] - g_s[0], a[1] - g_s[1], a[2] - g_s[2]
-            bx, by, bz = _floats(alpha)
-            wx, wy, wz = _floats(omega)
-        wh_x, wh_y, wh_z = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
-        lfx = m * ax + (by * hz - bz * hy) + (wy * wh_z - wz * wh_y)
-        lfy = m * ay + (bz * hx - bx * hz) + (wz * wh_x - wx * wh_z)
-        lfz = m * az + (bx * hy - by * hx) + (wx * wh_y - wy * wh_x)
-        iw_x = ixx * wx + ixy * wy + ixz * wz
-        iw_y = ixy * wx + iyy * wy + iyz * wz
-        iw_z = ixz * wx + iyz * wy + izz * wz
-        ltx = (ixx * bx + ixy * by + ixz * bz) + (wy * iw_z - wz * iw_y) + (hy * az - hz * ay)
-        lty = (ixy * bx + iyy * by + iyz * bz) + (wz * iw_x - wx * iw_z) + (hz * ax - hx * az)
-        ltz = (ixz * bx + iyz * by + izz * bz) + (wx * iw_y - wy * iw_x) + (hx * ay - hy * ax)
-        load = [-lfx, -lfy, -lfz, -ltx, -lty, -ltz]
-        w = _floats(raw_wrench)
-        b = self._bias
-        fx = w[0] - b[0] - load[0]
-        fy = w[1] - b[1] - load[1]
-        fz = w[2] - b[2] - load[2]
-        tx = w[3] - b[3] - load[3]
-        ty = w[4] - b[4] - load[4]
-        tz = w[5] - b[5] - load[5]
-        # about the handle point: τ_h = τ_s − p × f (sensor axes)
-        px, py, pz = self._handle
-        hx = tx - (py * fz - pz * fy)
-        hy = ty - (pz * fx - px * fz)
-        hz = tz - (px * fy - py * fx)
-        # base axes
-        Fx = r00 * fx + r01 * fy + r02 * fz
-        Fy = r10 * fx + r11 * fy + r12 * fz
-        Fz = r20 * fx + r21 * fy + r22 * fz
-        Tx = r00 * hx + r01 * hy + r02 * hz
-        Ty = r10 * hx + r11 * hy + r12 * hz
-        Tz = r20 * hx + r21 * hy + r22 * hz
+        raw = self._raw
+        raw[:] = raw_wrench
+        R = self._R
+        R[:] = bRs
+        av = self._a
+        av[:] = a
+        al = self._alpha
+        al[:] = alpha
+        om = self._omega
+        om[:] = omega
+        g = self._g
+        g[:] = g_base
+        o = self.kernel_out
+        compensate(self.kernel_params, raw, R, av, al, om, g, o)
+        v = o.tolist()
         out = self.output
-        out.load_in_sensor = load
-        out.in_sensor = (fx, fy, fz, tx, ty, tz)
-        out.at_handle_in_base = (Fx, Fy, Fz, Tx, Ty, Tz)
-        out.force_norm = math.sqrt(Fx * Fx + Fy * Fy + Fz * Fz)
-        out.torque_norm = math.sqrt(Tx * Tx + Ty * Ty + Tz * Tz)
-        db = self.deadband
-        if db is None:
-            out.filtered = out.at_handle_in_base
-        else:
-            out.filtered = (deadband_vector(Fx, Fy, Fz, db.force, db.force_band, db.per_axis)
-                            + deadband_vector(Tx, Ty, Tz, db.torque, db.torque_band,
-                                              db.per_axis))
+        out.load_in_sensor = v[O_LOAD:O_LOAD + 6]
+        out.in_sensor = tuple(v[O_IN_SENSOR:O_IN_SENSOR + 6])
+        hb = tuple(v[O_AT_HANDLE:O_AT_HANDLE + 6])
+        out.at_handle_in_base = hb
+        out.filtered = hb if self.deadband is None else tuple(v[O_FILTERED:O_FILTERED + 6])
+        out.force_norm = v[O_FORCE_NORM]
+        out.torque_norm = v[O_TORQUE_NORM]
         return out
 
 
@@ -323,14 +513,20 @@ def compensate_series(t, position, quaternion, wrench, phi, bias, g_base,
     dt = float(np.median(np.diff(t)))
     comp = Compensator(phi, bias, np.eye(4), None, model)
     est = MotionEstimator(dt, **(estimator_options or {}))
-    contact = np.empty((n, 6))
-    load = np.empty((n, 6))
+    g = np.ascontiguousarray(np.asarray(g_base, dtype=float).reshape(3))
+    wrench = np.ascontiguousarray(wrench)
+    params = comp.kernel_params
+    outs = np.empty((n, N_OUT))
+    R = comp._R
+    av, al, om = comp._a, comp._alpha, comp._omega
     for k in range(n):
         e = est.step(position[k], quaternion[k])
-        out = comp.step(wrench[k], matrix_from_quaternion(quaternion[k]),
-                        e.linear_acceleration, e.angular_acceleration,
-                        e.angular_velocity, g_base)
-        contact[k] = out.in_sensor
-        load[k] = out.load_in_sensor
+        R[:] = matrix_from_quaternion(quaternion[k])
+        av[:] = e.linear_acceleration
+        al[:] = e.angular_acceleration
+        om[:] = e.angular_velocity
+        compensate(params, wrench[k], R, av, al, om, g, outs[k])
+    contact = outs[:, O_IN_SENSOR:O_IN_SENSOR + 6].copy()
+    load = outs[:, O_LOAD:O_LOAD + 6].copy()
     return CompensatedSeries(t=t, contact_in_sensor=contact, load_in_sensor=load, dt=dt,
                              model=model)

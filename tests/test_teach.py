@@ -142,8 +142,10 @@ def test_a_session_killed_with_sigkill_leaves_a_readable_recording(tmp_path, pus
     while time.monotonic() < deadline and any(_alive(c) for c in children):
         time.sleep(0.1)
     assert not any(_alive(c) for c in children)
+    # the recorder's process finished the file with what the loop had handed it
     s = read_session(out, topics=("/joint_state",))
-    assert s.truncated
+    assert not s.truncated
+    assert s.summary["closed_by"] == "owner gone"
     assert len(s.joint_state) > 100
     assert "robot" in s.profiles
 

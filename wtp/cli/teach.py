@@ -114,8 +114,8 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
     """
     import time
 
+    from wtp.recorder import RecorderProcess
     from wtp.runtime.cell import Cell, open_sim_cell
-    from wtp.session import SessionWriter
 
     say = say or (lambda m: None)
     rate = float(robot.link.rate_hz)
@@ -132,7 +132,9 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
         cell = Cell(robot, sensor)
         cell.start()
     try:
-        with SessionWriter(out, command="teach", rate_hz=rate, overwrite=overwrite) as writer:
+        # the recorder writes from its own process: its JSON work does not
+        # share the interpreter lock with the control cycle
+        with RecorderProcess(out, command="teach", rate_hz=rate, overwrite=overwrite) as writer:
             _attach_profiles(writer, robot, sensor, tool, zero)
             t0 = time.monotonic()
             writer.metadata("teach", {"sim": bool(sim), "operator": str(operator or ""),

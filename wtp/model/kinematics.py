@@ -10,12 +10,60 @@ robot and tool profiles.
 Joint convention: ``q_opw = q · sign − offset`` (REFERENCE.md), so for the
 KUKA group (offset −π/2 on joint 2) q = 0 holds the upper arm horizontal.
 
-Notes:
-    :class:`OPWKinematics` runs inside the control cycle. It evaluates the
-    closed form (Brandstötter, Angerer, Hofbaur 2014) with the ``math``
-    module on Python floats: numpy's per-call overhead on scalars is larger
-    than the whole computation. It allocates only small Python objects and
-    the result array.
+Compiled kernels (see :mod:`wtp._jit`)
+--------------------------------------
+:class:`OPWKinematics` runs inside the control cycle. The closed form
+(Brandstötter, Angerer, Hofbaur 2014) is evaluated by numba kernels, also
+callable from another ``@kernel`` (the controller's fused cycle)::
+
+    opw_fk(params, q6, out44) -> 0
+    opw_fk_frame(params, q6, flange_M_frame, out44) -> 0
+    opw_ik_nearest(params, T44, q_ref6, out6) -> status
+    opw_ik_nearest_frame(params, base_M_frame, frame_M_flange, q_ref6, work44, out6) -> status
+    opw_ik_opw(params, T44, t1_hold, t4_hold, out86) -> n (or −1)
+    opw_ik(params, T44, q_hold6, out86) -> n (or −1)
+    matmul44(a, b, out) -> 0        (out = a @ b; out may be a, not b)
+
+All arrays float64, C-contiguous and writeable (numba compiles read-only
+arrays as another type: copy constant matrices once). ``T44``/``out44``
+are (4, 4) homogeneous transforms ``base_M_flange`` [m]; ``q6``, ``q_ref6``,
+``q_hold6``, ``out6`` (6,) joint angles [rad]; ``out86`` (8, 6), the first n
+rows written. "flange" is exactly what :meth:`RobotModel.fk` gives for the
+frame ``"flange"`` (no base transform is added); other frames are the flange
+times the constant :meth:`RobotModel.flange_M` (``opw_fk_frame`` /
+``opw_ik_nearest_frame``, or :func:`matmul44`).
+
+- ``params``: (N_PARAMS,) = ``OPWKinematics.kernel_params`` (also
+  ``RobotModel.opw.kernel_params``), built by the constructor:
+
+  ==================  =====  ===============================================
+  name                index  content
+  ==================  =====  ===============================================
+  P_A1 … P_C4         0..6   a1, a2, b, c1, c2, c3, c4 [m]
+  P_OFFSETS           7..12  OPW offsets [rad]
+  P_SIGNS             13..18 signs ±1
+  P_LOWER             19..24 lower joint limits [rad] (−inf without limits)
+  P_UPPER             25..30 upper joint limits [rad] (+inf without limits)
+  P_SINGULAR_TOL      31     singular_tol
+  P_C2SQ              32     c2²
+  P_K2                33     κ² = a2² + c3²
+  P_TWO_C2            34     2·c2
+  P_TWO_C2K           35     2·c2·κ
+  P_PSI3              36     ψ3 = atan2(a2, c3)
+  ==================  =====  ===============================================
+
+- status of ``opw_ik_nearest``: IK_OK (0); IK_NONFINITE_POSE (1),
+  IK_NONFINITE_REF (2, checked first), IK_OUT_OF_REACH (3),
+  IK_ARMS_OUTSIDE_LIMITS (4), IK_WRISTS_OUTSIDE_LIMITS (5); ``out6`` is
+  written only on success. :meth:`OPWKinematics.ik_nearest` raises
+  :class:`~wtp.errors.KinematicsError` for 2 and
+  :class:`~wtp.errors.UnreachablePose` for the others.
+- ``opw_ik_opw`` / ``opw_ik`` return the number of solutions or
+  IK_ALL_NONFINITE_POSE (−1).
+
+The kernels allocate nothing; the methods allocate only their result.
+Every kernel runs once in the constructor (compiled or loaded from the
+cache there, never in the cycle).
 """
 
 from __future__ import annotations
@@ -25,6 +73,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wtp._jit import kernel
 from wtp.errors import KinematicsError, UnreachablePose
 from wtp.frames import inverse
 from wtp.model._validate import vector6
@@ -35,6 +84,15 @@ __all__ = [
     "PinocchioRobot",
     "FRAMES",
     "wrap_angle",
+    "opw_fk",
+    "opw_fk_frame",
+    "opw_ik_nearest",
+    "opw_ik_nearest_frame",
+    "opw_ik_opw",
+    "opw_ik",
+    "matmul44",
+    "N_PARAMS",
+    "MAX_SOLUTIONS",
 ]
 
 #: Frame names the chain knows, base to tip.
@@ -42,8 +100,35 @@ FRAMES = ("flange", "sensor", "handle", "tcp")
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
+_NAN = math.nan
 # acos arguments this far outside [−1, 1] are rounding, not unreachability.
 _ACOS_SLACK = 1e-12
+
+# kernel_params layout (OPWKinematics.kernel_params; see the module docstring)
+P_A1, P_A2, P_B, P_C1, P_C2, P_C3, P_C4 = 0, 1, 2, 3, 4, 5, 6
+P_OFFSETS = 7
+P_SIGNS = 13
+P_LOWER = 19
+P_UPPER = 25
+P_SINGULAR_TOL = 31
+P_C2SQ = 32
+P_K2 = 33
+P_TWO_C2 = 34
+P_TWO_C2K = 35
+P_PSI3 = 36
+N_PARAMS = 37
+
+# Status codes of opw_ik_nearest (and opw_ik_nearest_frame).
+IK_OK = 0
+IK_NONFINITE_POSE = 1
+IK_NONFINITE_REF = 2
+IK_OUT_OF_REACH = 3
+IK_ARMS_OUTSIDE_LIMITS = 4
+IK_WRISTS_OUTSIDE_LIMITS = 5
+# Returned by opw_ik_opw / opw_ik instead of a solution count.
+IK_ALL_NONFINITE_POSE = -1
+#: Most solutions of opw_ik_opw / opw_ik (rows of their output).
+MAX_SOLUTIONS = 8
 
 
 def wrap_angle(angle):
@@ -67,13 +152,421 @@ def _check_limits(lower, upper):
     return lo, hi
 
 
-def _rows(pose) -> list:
-    """A 4×4 pose as nested Python lists (cheap element access)."""
-    if type(pose) is np.ndarray:
-        if pose.shape != (4, 4):
-            raise KinematicsError(f"pose: expected a 4×4 matrix, got shape {pose.shape}")
-        return pose.tolist()
-    return [list(r) for r in pose]
+def _pose44(pose) -> np.ndarray:
+    """A pose as a writeable C-contiguous float64 (4, 4) array (the kernels' argument type)."""
+    if not (type(pose) is np.ndarray and pose.dtype == np.float64
+            and pose.flags.c_contiguous and pose.flags.writeable):
+        pose = np.array(pose, dtype=float)
+    if pose.shape != (4, 4):
+        raise KinematicsError(f"pose: expected a 4×4 matrix, got shape {pose.shape}")
+    return pose
+
+
+def _joints6(name: str, q) -> np.ndarray:
+    """Six joint angles as a writeable C-contiguous float64 (6,) array."""
+    if not (type(q) is np.ndarray and q.dtype == np.float64
+            and q.flags.c_contiguous and q.flags.writeable):
+        q = np.array(q, dtype=float)
+    if q.shape != (6,):
+        raise KinematicsError(f"{name}: expected 6 joint angles, got shape {q.shape}")
+    return q
+
+
+# ---------------------------------------------------------------- kernels
+@kernel
+def matmul44(a, b, out):
+    """``out = a @ b`` for (4, 4) float64 arrays; ``out`` may be ``a``, not ``b``.
+
+    Returns:
+        0.
+    """
+    for i in range(4):
+        x0, x1, x2, x3 = a[i, 0], a[i, 1], a[i, 2], a[i, 3]
+        for j in range(4):
+            out[i, j] = x0 * b[0, j] + x1 * b[1, j] + x2 * b[2, j] + x3 * b[3, j]
+    return 0
+
+
+@kernel
+def opw_fk(params, q6, out44):
+    """``base_M_flange`` (4, 4) of joint angles ``q6`` (6,) [rad] into ``out44``.
+
+    Returns:
+        0.
+    """
+    s1, s2, s3 = params[P_SIGNS], params[P_SIGNS + 1], params[P_SIGNS + 2]
+    s4, s5, s6 = params[P_SIGNS + 3], params[P_SIGNS + 4], params[P_SIGNS + 5]
+    o1, o2, o3 = params[P_OFFSETS], params[P_OFFSETS + 1], params[P_OFFSETS + 2]
+    o4, o5, o6 = params[P_OFFSETS + 3], params[P_OFFSETS + 4], params[P_OFFSETS + 5]
+    a1, a2, b, c1 = params[P_A1], params[P_A2], params[P_B], params[P_C1]
+    c2, c3, c4 = params[P_C2], params[P_C3], params[P_C4]
+    t1 = q6[0] * s1 - o1
+    t2 = q6[1] * s2 - o2
+    t23 = t2 + q6[2] * s3 - o3
+    t4 = q6[3] * s4 - o4
+    t5 = q6[4] * s5 - o5
+    t6 = q6[5] * s6 - o6
+    st1, ct1 = math.sin(t1), math.cos(t1)
+    st2, ct2 = math.sin(t2), math.cos(t2)
+    s23, c23 = math.sin(t23), math.cos(t23)
+    st4, ct4 = math.sin(t4), math.cos(t4)
+    st5, ct5 = math.sin(t5), math.cos(t5)
+    st6, ct6 = math.sin(t6), math.cos(t6)
+    # Wrist centre in the frame turned by θ1, then in the base.
+    cx1 = c2 * st2 + c3 * s23 + a2 * c23 + a1
+    cz1 = c2 * ct2 + c3 * c23 - a2 * s23
+    cx0 = cx1 * ct1 - b * st1
+    cy0 = cx1 * st1 + b * ct1
+    cz0 = cz1 + c1
+    # R_ce = Rz(θ4) Ry(θ5) Rz(θ6)
+    e11 = ct4 * ct5 * ct6 - st4 * st6
+    e12 = -ct4 * ct5 * st6 - st4 * ct6
+    e13 = ct4 * st5
+    e21 = st4 * ct5 * ct6 + ct4 * st6
+    e22 = -st4 * ct5 * st6 + ct4 * ct6
+    e23 = st4 * st5
+    e31 = -st5 * ct6
+    e32 = st5 * st6
+    e33 = ct5
+    # R_0c = Rz(θ1) Ry(θ2 + θ3) = [[ct1 c23, −st1, ct1 s23], [st1 c23, ct1, st1 s23], [−s23, 0, c23]]
+    u11, u13 = ct1 * c23, ct1 * s23
+    u21, u23 = st1 * c23, st1 * s23
+    r13 = u11 * e13 - st1 * e23 + u13 * e33
+    r23 = u21 * e13 + ct1 * e23 + u23 * e33
+    r33 = -s23 * e13 + c23 * e33
+    out44[0, 0] = u11 * e11 - st1 * e21 + u13 * e31
+    out44[0, 1] = u11 * e12 - st1 * e22 + u13 * e32
+    out44[0, 2] = r13
+    out44[0, 3] = cx0 + c4 * r13
+    out44[1, 0] = u21 * e11 + ct1 * e21 + u23 * e31
+    out44[1, 1] = u21 * e12 + ct1 * e22 + u23 * e32
+    out44[1, 2] = r23
+    out44[1, 3] = cy0 + c4 * r23
+    out44[2, 0] = -s23 * e11 + c23 * e31
+    out44[2, 1] = -s23 * e12 + c23 * e32
+    out44[2, 2] = r33
+    out44[2, 3] = cz0 + c4 * r33
+    out44[3, 0] = 0.0
+    out44[3, 1] = 0.0
+    out44[3, 2] = 0.0
+    out44[3, 3] = 1.0
+    return 0
+
+
+@kernel
+def opw_fk_frame(params, q6, flange_M_frame, out44):
+    """``base_M_frame = base_M_flange(q6) @ flange_M_frame`` (4, 4) into ``out44``.
+
+    Returns:
+        0.
+    """
+    opw_fk(params, q6, out44)
+    return matmul44(out44, flange_M_frame, out44)
+
+
+@kernel
+def _pose_finite(T):
+    """Whether the top three rows of ``T`` are finite (their sum is finite
+    only if each entry is, short of overflow: an absurd pose anyway)."""
+    total = 0.0
+    for i in range(3):
+        for j in range(4):
+            total += T[i, j]
+    return math.isfinite(total)
+
+
+@kernel
+def _shoulder(params, t1, nx, dz, sgn):
+    """Both elbow solutions (θ1, θ2, θ3, θ1, θ2', θ3') of one shoulder side; NaN if none."""
+    s_sq = nx * nx + dz * dz
+    s = math.sqrt(s_sq)
+    if s == 0.0:
+        return (_NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
+    arg2 = (s_sq + params[P_C2SQ] - params[P_K2]) / (params[P_TWO_C2] * s)
+    arg3 = (s_sq - params[P_C2SQ] - params[P_K2]) / params[P_TWO_C2K]
+    if arg2 > 1.0 or arg2 < -1.0 or arg3 > 1.0 or arg3 < -1.0:
+        if abs(arg2) > 1.0 + _ACOS_SLACK or abs(arg3) > 1.0 + _ACOS_SLACK:
+            return (_NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
+        arg2 = max(-1.0, min(1.0, arg2))
+        arg3 = max(-1.0, min(1.0, arg3))
+    g2 = math.acos(arg2)
+    g3 = math.acos(arg3)
+    phi = sgn * math.atan2(nx, dz)
+    psi3 = params[P_PSI3]
+    return (t1, phi - g2, g3 - psi3, t1, phi + g2, -g3 - psi3)
+
+
+@kernel
+def _arm(params, T, t1_hold):
+    """The arm solutions (θ1, θ2, θ3) [OPW rad] of a finite pose ``T``.
+
+    Returns:
+        a tuple of 12 floats: solutions 0–3 (shoulder front/back × elbow)
+        at ``3k .. 3k+2``, NaN for a solution that does not exist.
+        ``t1_hold`` is the OPW θ1 kept at the shoulder singularity.
+    """
+    a1, b, c1, c4 = params[P_A1], params[P_B], params[P_C1], params[P_C4]
+    cx = T[0, 3] - c4 * T[0, 2]
+    cy = T[1, 3] - c4 * T[1, 2]
+    cz = T[2, 3] - c4 * T[2, 2]
+    rho2 = cx * cx + cy * cy - b * b
+    if rho2 < 0.0:
+        return (_NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
+    nx1 = math.sqrt(rho2) - a1
+    tol = params[P_SINGULAR_TOL]
+    if b == 0.0 and rho2 <= tol * tol:
+        base = t1_hold  # wrist centre on axis 1: θ1 is free
+    else:
+        base = math.atan2(cy, cx)
+    t1_front = base - math.atan2(b, nx1 + a1)
+    t1_back = base + math.atan2(b, nx1 + a1) - _PI
+    dz = cz - c1
+    f = _shoulder(params, t1_front, nx1, dz, 1.0)
+    g = _shoulder(params, t1_back, nx1 + 2.0 * a1, dz, -1.0)
+    return (f[0], f[1], f[2], f[3], f[4], f[5], g[0], g[1], g[2], g[3], g[4], g[5])
+
+
+@kernel
+def _wrist(params, T, t1, t23, t4_hold):
+    """Wrist solutions for one arm solution, OPW angles.
+
+    Returns:
+        a tuple of 7 floats ``(n, θ4, θ5, θ6, θ4', θ5', θ6')``: ``n`` (1.0
+        or 2.0) solutions, NaN after them. At a singular wrist (``|sin θ5|``
+        at most the tolerance) one solution keeping ``θ4 = t4_hold``.
+
+    Notes:
+        θ4 comes from the third column of ``R_ce = R_0cᵀ R``; θ5 and θ6 are
+        then read from ``Rz(−θ4) R_ce = Ry(θ5) Rz(θ6)``, so they stay
+        consistent with θ4 even when θ4 itself is ill-conditioned near the
+        singularity (the pose error stays at rounding level).
+    """
+    st1, ct1 = math.sin(t1), math.cos(t1)
+    s23, c23 = math.sin(t23), math.cos(t23)
+    # Columns of R_0c: x = (ct1 c23, st1 c23, −s23), y = (−st1, ct1, 0), z = (ct1 s23, st1 s23, c23).
+    xc, yc, zc = ct1 * c23, st1 * c23, -s23
+    xs, ys, zs = ct1 * s23, st1 * s23, c23
+    # The entries of R_ce = R_0cᵀ R that are needed.
+    e11 = xc * T[0, 0] + yc * T[1, 0] + zc * T[2, 0]
+    e12 = xc * T[0, 1] + yc * T[1, 1] + zc * T[2, 1]
+    e13 = xc * T[0, 2] + yc * T[1, 2] + zc * T[2, 2]
+    e21 = -st1 * T[0, 0] + ct1 * T[1, 0]
+    e22 = -st1 * T[0, 1] + ct1 * T[1, 1]
+    e23 = -st1 * T[0, 2] + ct1 * T[1, 2]
+    e33 = xs * T[0, 2] + ys * T[1, 2] + zs * T[2, 2]
+    st5 = math.hypot(e13, e23)
+    if st5 > params[P_SINGULAR_TOL]:
+        c4, s4 = e13 / st5, e23 / st5
+        t4 = math.atan2(e23, e13)
+        t5 = math.atan2(st5, e33)
+        t6 = math.atan2(c4 * e21 - s4 * e11, c4 * e22 - s4 * e12)
+        return (2.0, t4, t5, t6, t4 + _PI, -t5, t6 - _PI)
+    # Singular wrist: only θ4 ± θ6 is defined; keep θ4.
+    s4, c4 = math.sin(t4_hold), math.cos(t4_hold)
+    t5 = math.atan2(c4 * e13 + s4 * e23, e33)
+    t6 = math.atan2(c4 * e21 - s4 * e11, c4 * e22 - s4 * e12)
+    return (1.0, t4_hold, t5, t6, _NAN, _NAN, _NAN)
+
+
+@kernel
+def _joint_near(params, j, t, ref):
+    """Joint ``j`` [rad] of OPW angle ``t``: the 2π-equivalent nearest ``ref``,
+    shifted by ±2π into the limits if that brings it in; NaN if it stays out."""
+    x = ref + ((t + params[P_OFFSETS + j]) * params[P_SIGNS + j] - ref + _PI) % _TWO_PI - _PI
+    lo, hi = params[P_LOWER + j], params[P_UPPER + j]
+    if x < lo:
+        x += _TWO_PI
+    elif x > hi:
+        x -= _TWO_PI
+    if x < lo or x > hi:
+        return _NAN
+    return x
+
+
+@kernel
+def _arm_candidate(params, arm, k, r1, r2, r3):
+    """Arm solution ``k`` as joints nearest (r1, r2, r3).
+
+    Returns:
+        ``(ok, cost3, x1, x2, x3, θ1, θ2 + θ3)`` floats, ``ok`` 1.0 when the
+        solution exists and lies within the limits (0.0 and NaNs otherwise);
+        ``cost3`` is the squared distance of joints 1–3 to the reference.
+    """
+    t1 = arm[3 * k]
+    if math.isnan(t1):
+        return (0.0, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
+    t2, t3 = arm[3 * k + 1], arm[3 * k + 2]
+    x1 = _joint_near(params, 0, t1, r1)
+    x2 = _joint_near(params, 1, t2, r2)
+    x3 = _joint_near(params, 2, t3, r3)
+    if math.isnan(x1) or math.isnan(x2) or math.isnan(x3):
+        return (0.0, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
+    e1, e2, e3 = x1 - r1, x2 - r2, x3 - r3
+    return (1.0, e1 * e1 + e2 * e2 + e3 * e3, x1, x2, x3, t1, t2 + t3)
+
+
+@kernel
+def _key_less(a, b):
+    """Lexicographic ``a[1:] < b[1:]`` of two :func:`_arm_candidate` tuples."""
+    for i in range(1, 7):
+        if a[i] < b[i]:
+            return True
+        if a[i] > b[i]:
+            return False
+    return False
+
+
+@kernel
+def opw_ik_nearest(params, T44, q_ref6, out6):
+    """The IK solution of ``base_M_flange = T44`` nearest ``q_ref6``, into ``out6``.
+
+    Args:
+        params: (N_PARAMS,) ``OPWKinematics.kernel_params``.
+        T44: (4, 4) target ``base_M_flange`` [m].
+        q_ref6: (6,) reference joint angles [rad].
+        out6: (6,) joint angles [rad], written on success only.
+
+    Returns:
+        IK_OK (0); IK_NONFINITE_REF (2) ``q_ref6`` not finite (checked
+        first); IK_NONFINITE_POSE (1); IK_OUT_OF_REACH (3) no arm solution;
+        IK_ARMS_OUTSIDE_LIMITS (4) every arm solution has joint 1, 2 or 3
+        outside the limits; IK_WRISTS_OUTSIDE_LIMITS (5) every remaining
+        solution has a wrist joint outside.
+
+    Notes:
+        Arm candidates are visited by increasing (cost of joints 1–3, then
+        the joint values) and the search stops at the first whose arm cost
+        alone cannot beat the best full solution; the first strict minimum
+        of the summed squared joint differences wins.
+    """
+    r1, r2, r3 = q_ref6[0], q_ref6[1], q_ref6[2]
+    r4, r5, r6 = q_ref6[3], q_ref6[4], q_ref6[5]
+    if not math.isfinite(r1 + r2 + r3 + r4 + r5 + r6):
+        return IK_NONFINITE_REF
+    if not _pose_finite(T44):
+        return IK_NONFINITE_POSE
+    arm = _arm(params, T44, r1 * params[P_SIGNS] - params[P_OFFSETS])
+    if math.isnan(arm[0]) and math.isnan(arm[3]) and math.isnan(arm[6]) and math.isnan(arm[9]):
+        return IK_OUT_OF_REACH
+    cands = (_arm_candidate(params, arm, 0, r1, r2, r3),
+             _arm_candidate(params, arm, 1, r1, r2, r3),
+             _arm_candidate(params, arm, 2, r1, r2, r3),
+             _arm_candidate(params, arm, 3, r1, r2, r3))
+    if cands[0][0] + cands[1][0] + cands[2][0] + cands[3][0] == 0.0:
+        return IK_ARMS_OUTSIDE_LIMITS
+    t4_hold = r4 * params[P_SIGNS + 3] - params[P_OFFSETS + 3]
+    best_cost = math.inf
+    found = False
+    done = 0  # bit mask of the visited candidates
+    for _ in range(4):
+        sel = -1
+        for k in range(4):
+            if cands[k][0] == 0.0 or (done >> k) & 1:
+                continue
+            if sel < 0 or _key_less(cands[k], cands[sel]):
+                sel = k
+        if sel < 0:
+            break
+        done |= 1 << sel
+        c = cands[sel]
+        cost3 = c[1]
+        if cost3 >= best_cost:
+            break  # in order: no later arm can beat the best
+        w = _wrist(params, T44, c[5], c[6], t4_hold)
+        for i in range(int(w[0])):
+            x4 = _joint_near(params, 3, w[1 + 3 * i], r4)
+            if math.isnan(x4):
+                continue
+            x5 = _joint_near(params, 4, w[2 + 3 * i], r5)
+            if math.isnan(x5):
+                continue
+            x6 = _joint_near(params, 5, w[3 + 3 * i], r6)
+            if math.isnan(x6):
+                continue
+            e4, e5, e6 = x4 - r4, x5 - r5, x6 - r6
+            cost = cost3 + e4 * e4 + e5 * e5 + e6 * e6
+            if cost < best_cost:
+                best_cost = cost
+                found = True
+                out6[0], out6[1], out6[2] = c[2], c[3], c[4]
+                out6[3], out6[4], out6[5] = x4, x5, x6
+    if not found:
+        return IK_WRISTS_OUTSIDE_LIMITS
+    return IK_OK
+
+
+@kernel
+def opw_ik_nearest_frame(params, base_M_frame, frame_M_flange, q_ref6, work44, out6):
+    """:func:`opw_ik_nearest` of a target given for another frame.
+
+    ``work44`` (4, 4) receives ``base_M_flange = base_M_frame @ frame_M_flange``
+    (the target actually solved); same returns as :func:`opw_ik_nearest`.
+    """
+    matmul44(base_M_frame, frame_M_flange, work44)
+    return opw_ik_nearest(params, work44, q_ref6, out6)
+
+
+@kernel
+def opw_ik_opw(params, T44, t1_hold, t4_hold, out86):
+    """All IK solutions of ``base_M_flange = T44`` in raw OPW angles.
+
+    Args:
+        t1_hold, t4_hold: OPW θ1 and θ4 kept at the shoulder and wrist
+            singularities [rad].
+        out86: (8, 6) rows ``(θ1, …, θ6)`` written, in the order shoulder
+            front/back × elbow × wrist.
+
+    Returns:
+        the number of solutions (0–8), or IK_ALL_NONFINITE_POSE (−1).
+    """
+    if not _pose_finite(T44):
+        return IK_ALL_NONFINITE_POSE
+    arm = _arm(params, T44, t1_hold)
+    n = 0
+    for k in range(4):
+        t1 = arm[3 * k]
+        if math.isnan(t1):
+            continue
+        t2, t3 = arm[3 * k + 1], arm[3 * k + 2]
+        w = _wrist(params, T44, t1, t2 + t3, t4_hold)
+        for i in range(int(w[0])):
+            out86[n, 0], out86[n, 1], out86[n, 2] = t1, t2, t3
+            out86[n, 3], out86[n, 4], out86[n, 5] = w[1 + 3 * i], w[2 + 3 * i], w[3 + 3 * i]
+            n += 1
+    return n
+
+
+@kernel
+def opw_ik(params, T44, q_hold6, out86):
+    """All IK solutions of ``base_M_flange = T44`` as joint angles within the limits.
+
+    Args:
+        q_hold6: (6,) joint angles [rad] whose q1 and q4 are kept at the
+            shoulder and wrist singularities.
+        out86: (8, 6): the first n rows written, each joint wrapped into
+            [−π, π) and shifted by ±2π into the limits if that brings it in;
+            solutions outside the limits are dropped.
+
+    Returns:
+        n (0–8), or IK_ALL_NONFINITE_POSE (−1).
+    """
+    t1_hold = q_hold6[0] * params[P_SIGNS] - params[P_OFFSETS]
+    t4_hold = q_hold6[3] * params[P_SIGNS + 3] - params[P_OFFSETS + 3]
+    n_all = opw_ik_opw(params, T44, t1_hold, t4_hold, out86)
+    if n_all < 0:
+        return n_all
+    n = 0
+    for i in range(n_all):
+        ok = True
+        for j in range(6):
+            v = _joint_near(params, j, out86[i, j], 0.0)
+            if math.isnan(v):
+                ok = False
+                break
+            out86[n, j] = v  # row n <= i: row i's entry j was read already
+        if ok:
+            n += 1
+    return n
 
 
 class OPWKinematics:
@@ -98,6 +591,10 @@ class OPWKinematics:
     Raises:
         KinematicsError: non-finite parameters, signs other than ±1,
             ``c2 <= 0``, ``a2 = c3 = 0``, or bad limits.
+
+    Attributes:
+        kernel_params: (N_PARAMS,) float64 parameters of the kernels
+            (layout in the module docstring); do not modify.
     """
 
     def __init__(self, params, lower=None, upper=None, singular_tol: float = 1e-10):
@@ -120,17 +617,20 @@ class OPWKinematics:
         self._signs = signs
         self._lower, self._upper = _check_limits(lower, upper)
         self._singular_tol = float(singular_tol)
-        k2 = a2 * a2 + c3 * c3
         self._geom = (a1, a2, b, c1, c2, c3, c4)
+        k2 = a2 * a2 + c3 * c3
+        p = np.empty(N_PARAMS)
+        p[P_A1:P_C4 + 1] = self._geom
+        p[P_OFFSETS:P_OFFSETS + 6] = offsets
+        p[P_SIGNS:P_SIGNS + 6] = signs
+        p[P_LOWER:P_LOWER + 6] = -math.inf if self._lower is None else self._lower
+        p[P_UPPER:P_UPPER + 6] = math.inf if self._upper is None else self._upper
+        p[P_SINGULAR_TOL] = self._singular_tol
         # Constants of the inverse: c2², κ², 2·c2, 2·c2·κ, ψ3.
-        self._inv_consts = (c2 * c2, k2, 2.0 * c2, 2.0 * c2 * math.sqrt(k2), math.atan2(a2, c3))
-        self._so = tuple(zip(signs.tolist(), offsets.tolist()))
-        if self._lower is None:
-            self._lims = None
-            self._flat_lims = (-math.inf, math.inf) * 6
-        else:
-            self._lims = tuple(zip(self._lower.tolist(), self._upper.tolist()))
-            self._flat_lims = tuple(x for pair in self._lims for x in pair)
+        p[P_C2SQ], p[P_K2], p[P_TWO_C2] = c2 * c2, k2, 2.0 * c2
+        p[P_TWO_C2K], p[P_PSI3] = 2.0 * c2 * math.sqrt(k2), math.atan2(a2, c3)
+        self.kernel_params = p
+        _warm_up(p)
 
     # ------------------------------------------------------------ properties
     @property
@@ -164,147 +664,13 @@ class OPWKinematics:
             q: six joint angles [rad] (sequence or (6,) array).
 
         Returns:
-            (4, 4) homogeneous transform [m].
+            (4, 4) homogeneous transform [m] (kernel :func:`opw_fk`).
         """
-        if type(q) is np.ndarray:
-            q = q.tolist()
-        (s1, o1), (s2, o2), (s3, o3), (s4, o4), (s5, o5), (s6, o6) = self._so
-        a1, a2, b, c1, c2, c3, c4 = self._geom
-        sin, cos = math.sin, math.cos
-        t1 = q[0] * s1 - o1
-        t2 = q[1] * s2 - o2
-        t23 = t2 + q[2] * s3 - o3
-        t4 = q[3] * s4 - o4
-        t5 = q[4] * s5 - o5
-        t6 = q[5] * s6 - o6
-        st1, ct1 = sin(t1), cos(t1)
-        st2, ct2 = sin(t2), cos(t2)
-        s23, c23 = sin(t23), cos(t23)
-        st4, ct4 = sin(t4), cos(t4)
-        st5, ct5 = sin(t5), cos(t5)
-        st6, ct6 = sin(t6), cos(t6)
-        # Wrist centre in the frame turned by θ1, then in the base.
-        cx1 = c2 * st2 + c3 * s23 + a2 * c23 + a1
-        cz1 = c2 * ct2 + c3 * c23 - a2 * s23
-        cx0 = cx1 * ct1 - b * st1
-        cy0 = cx1 * st1 + b * ct1
-        cz0 = cz1 + c1
-        # R_ce = Rz(θ4) Ry(θ5) Rz(θ6)
-        e11 = ct4 * ct5 * ct6 - st4 * st6
-        e12 = -ct4 * ct5 * st6 - st4 * ct6
-        e13 = ct4 * st5
-        e21 = st4 * ct5 * ct6 + ct4 * st6
-        e22 = -st4 * ct5 * st6 + ct4 * ct6
-        e23 = st4 * st5
-        e31 = -st5 * ct6
-        e32 = st5 * st6
-        e33 = ct5
-        # R_0c = Rz(θ1) Ry(θ2 + θ3) = [[ct1 c23, −st1, ct1 s23], [st1 c23, ct1, st1 s23], [−s23, 0, c23]]
-        u11, u13 = ct1 * c23, ct1 * s23
-        u21, u23 = st1 * c23, st1 * s23
-        r11 = u11 * e11 - st1 * e21 + u13 * e31
-        r12 = u11 * e12 - st1 * e22 + u13 * e32
-        r13 = u11 * e13 - st1 * e23 + u13 * e33
-        r21 = u21 * e11 + ct1 * e21 + u23 * e31
-        r22 = u21 * e12 + ct1 * e22 + u23 * e32
-        r23 = u21 * e13 + ct1 * e23 + u23 * e33
-        r31 = -s23 * e11 + c23 * e31
-        r32 = -s23 * e12 + c23 * e32
-        r33 = -s23 * e13 + c23 * e33
-        # A flat list and a reshape: about 1 µs faster than nested lists.
-        return np.array([
-            r11, r12, r13, cx0 + c4 * r13,
-            r21, r22, r23, cy0 + c4 * r23,
-            r31, r32, r33, cz0 + c4 * r33,
-            0.0, 0.0, 0.0, 1.0,
-        ]).reshape(4, 4)
-
-    # ------------------------------------------------------------ inverse
-    def _arm(self, m, t1_hold):
-        """The (up to 4) arm solutions (θ1, θ2, θ3) in OPW angles for pose rows ``m``.
-
-        ``t1_hold`` is the OPW θ1 to keep at the shoulder singularity.
-        """
-        a1, a2, b, c1, c2, c3, c4 = self._geom
-        c2sq, k2, two_c2, two_c2k, psi3 = self._inv_consts
-        sqrt, atan2, acos = math.sqrt, math.atan2, math.acos
-        r0, r1, r2 = m[0], m[1], m[2]
-        # A sum of the twelve entries is finite only if each one is.
-        if not math.isfinite(sum(r0) + sum(r1) + sum(r2)):
-            raise UnreachablePose("pose has non-finite entries")
-        cx = r0[3] - c4 * r0[2]
-        cy = r1[3] - c4 * r1[2]
-        cz = r2[3] - c4 * r2[2]
-        rho2 = cx * cx + cy * cy - b * b
-        if rho2 < 0.0:
-            return ()
-        nx1 = sqrt(rho2) - a1
-        if b == 0.0 and rho2 <= self._singular_tol * self._singular_tol:
-            base = t1_hold  # wrist centre on axis 1: θ1 is free
-        else:
-            base = atan2(cy, cx)
-        t1_front = base - atan2(b, nx1 + a1)
-        t1_back = base + atan2(b, nx1 + a1) - _PI
-        dz = cz - c1
-        out = []
-        # Front (shoulder in front of axis 1) and back.
-        for t1, nx, sgn in ((t1_front, nx1, 1.0), (t1_back, nx1 + 2.0 * a1, -1.0)):
-            s_sq = nx * nx + dz * dz
-            s = sqrt(s_sq)
-            if s == 0.0:
-                continue
-            arg2 = (s_sq + c2sq - k2) / (two_c2 * s)
-            arg3 = (s_sq - c2sq - k2) / two_c2k
-            if arg2 > 1.0 or arg2 < -1.0 or arg3 > 1.0 or arg3 < -1.0:
-                if (abs(arg2) > 1.0 + _ACOS_SLACK) or (abs(arg3) > 1.0 + _ACOS_SLACK):
-                    continue
-                arg2 = max(-1.0, min(1.0, arg2))
-                arg3 = max(-1.0, min(1.0, arg3))
-            g2 = acos(arg2)
-            g3 = acos(arg3)
-            phi = sgn * atan2(nx, dz)
-            out.append((t1, phi - g2, g3 - psi3))
-            out.append((t1, phi + g2, -g3 - psi3))
+        out = np.empty((4, 4))
+        opw_fk(self.kernel_params, _joints6("q", q), out)
         return out
 
-    def _wrist(self, m, t1, t23, t4_hold):
-        """Wrist solutions for one arm solution: ((θ4, θ5, θ6), ...) in OPW angles.
-
-        ``t4_hold`` is the OPW θ4 to keep when the wrist is singular.
-
-        Notes:
-            θ4 comes from the third column of ``R_ce = R_0cᵀ R``; θ5 and θ6
-            are then read from ``Rz(−θ4) R_ce = Ry(θ5) Rz(θ6)``, so they stay
-            consistent with θ4 even when θ4 itself is ill-conditioned near
-            the singularity (the pose error stays at rounding level).
-        """
-        r0, r1, r2 = m[0], m[1], m[2]
-        st1, ct1 = math.sin(t1), math.cos(t1)
-        s23, c23 = math.sin(t23), math.cos(t23)
-        # Columns of R_0c: x = (ct1 c23, st1 c23, −s23), y = (−st1, ct1, 0), z = (ct1 s23, st1 s23, c23).
-        xc, yc, zc = ct1 * c23, st1 * c23, -s23
-        xs, ys, zs = ct1 * s23, st1 * s23, c23
-        # The entries of R_ce = R_0cᵀ R that are needed.
-        e11 = xc * r0[0] + yc * r1[0] + zc * r2[0]
-        e12 = xc * r0[1] + yc * r1[1] + zc * r2[1]
-        e13 = xc * r0[2] + yc * r1[2] + zc * r2[2]
-        e21 = -st1 * r0[0] + ct1 * r1[0]
-        e22 = -st1 * r0[1] + ct1 * r1[1]
-        e23 = -st1 * r0[2] + ct1 * r1[2]
-        e33 = xs * r0[2] + ys * r1[2] + zs * r2[2]
-        st5 = math.hypot(e13, e23)
-        if st5 > self._singular_tol:
-            c4, s4 = e13 / st5, e23 / st5
-            t4 = math.atan2(e23, e13)
-            t5 = math.atan2(st5, e33)
-            t6 = math.atan2(c4 * e21 - s4 * e11, c4 * e22 - s4 * e12)
-            return ((t4, t5, t6), (t4 + _PI, -t5, t6 - _PI))
-        # Singular wrist: only θ4 ± θ6 is defined; keep θ4.
-        s4, c4 = math.sin(t4_hold), math.cos(t4_hold)
-        t5 = math.atan2(c4 * e13 + s4 * e23, e33)
-        t6 = math.atan2(c4 * e21 - s4 * e11, c4 * e22 - s4 * e12)
-        return ((t4_hold, t5, t6),)
-
+    # ------------------------------------------------------------ inverse
     def ik_opw(self, pose, q_hold=None) -> list[tuple]:
         """All IK solutions in raw OPW angles, unwrapped and unfiltered.
 
@@ -315,18 +681,20 @@ class OPWKinematics:
 
         Returns:
             list of up to 8 tuples (θ1, …, θ6) of OPW angles [rad].
+
+        Raises:
+            UnreachablePose: the pose has NaN or infinite entries.
         """
-        m = _rows(pose)
-        (s1, o1), (s4, o4) = self._so[0], self._so[3]
+        (s1, s4), (o1, o4) = self._signs[[0, 3]].tolist(), self._offsets[[0, 3]].tolist()
         if q_hold is None:
             t1_hold, t4_hold = -o1, -o4
         else:
             t1_hold, t4_hold = float(q_hold[0]) * s1 - o1, float(q_hold[3]) * s4 - o4
-        sols = []
-        for t1, t2, t3 in self._arm(m, t1_hold):
-            for t4, t5, t6 in self._wrist(m, t1, t2 + t3, t4_hold):
-                sols.append((t1, t2, t3, t4, t5, t6))
-        return sols
+        out = np.empty((MAX_SOLUTIONS, 6))
+        n = opw_ik_opw(self.kernel_params, _pose44(pose), t1_hold, t4_hold, out)
+        if n < 0:
+            raise UnreachablePose("pose has non-finite entries")
+        return [tuple(row) for row in out[:n].tolist()]
 
     def ik(self, pose, q_hold=None) -> np.ndarray:
         """All finite IK solutions of the flange pose, in joint angles.
@@ -349,25 +717,12 @@ class OPWKinematics:
         Notes:
             The rotation part of ``pose`` is trusted to be orthonormal.
         """
-        lims = self._lims
-        out = []
-        for sol in self.ik_opw(pose, q_hold):
-            q = []
-            for j in range(6):
-                s, o = self._so[j]
-                v = ((sol[j] + o) * s + _PI) % _TWO_PI - _PI
-                if lims is not None:
-                    lo, hi = lims[j]
-                    if v < lo:
-                        v += _TWO_PI
-                    elif v > hi:
-                        v -= _TWO_PI
-                    if v < lo or v > hi:
-                        break
-                q.append(v)
-            else:
-                out.append(q)
-        return np.array(out, dtype=float).reshape(len(out), 6)
+        hold = np.zeros(6) if q_hold is None else _joints6("q_hold", q_hold)
+        out = np.empty((MAX_SOLUTIONS, 6))
+        n = opw_ik(self.kernel_params, _pose44(pose), hold, out)
+        if n < 0:
+            raise UnreachablePose("pose has non-finite entries")
+        return out[:n].copy()
 
     def ik_nearest(self, pose, q_ref) -> np.ndarray:
         """The IK solution nearest ``q_ref``, within the joint limits.
@@ -382,96 +737,60 @@ class OPWKinematics:
             travel stay continuous), shifted by ±2π into the limits if needed.
             "Nearest" minimises the sum of squared joint differences. At a
             singular wrist q4 stays at ``q_ref[3]``, at the shoulder
-            singularity q1 at ``q_ref[0]``.
+            singularity q1 at ``q_ref[0]``. (Kernel :func:`opw_ik_nearest`.)
 
         Raises:
             UnreachablePose: the pose is not finite, the wrist centre is out
                 of reach, or every solution lies outside the joint limits.
             KinematicsError: ``q_ref`` is not finite.
         """
-        if type(q_ref) is np.ndarray:
-            q_ref = q_ref.tolist()
-        m = _rows(pose)
-        r1, r2, r3, r4, r5, r6 = q_ref
-        if not math.isfinite(r1 + r2 + r3 + r4 + r5 + r6):
-            raise KinematicsError(f"q_ref must be finite, got {list(q_ref)}")
-        (s1, o1), (s2, o2), (s3, o3), (s4, o4), (s5, o5), (s6, o6) = self._so
-        arms = self._arm(m, r1 * s1 - o1)
-        if not arms:
+        T = _pose44(pose)
+        ref = _joints6("q_ref", q_ref)
+        out = np.empty(6)
+        status = opw_ik_nearest(self.kernel_params, T, ref, out)
+        if status:
+            self._raise_ik(status, T, ref, q_ref)
+        return out
+
+    def _raise_ik(self, status: int, bMf: np.ndarray, q_ref: np.ndarray, given=None):
+        """The exception of an :func:`opw_ik_nearest` status (``bMf`` the target
+        solved, ``given`` the caller's ``q_ref`` for the message)."""
+        if status == IK_NONFINITE_REF:
+            shown = q_ref.tolist() if given is None or type(given) is np.ndarray else list(given)
+            raise KinematicsError(f"q_ref must be finite, got {shown}")
+        if status == IK_NONFINITE_POSE:
+            raise UnreachablePose("pose has non-finite entries")
+        if status == IK_OUT_OF_REACH:
             raise UnreachablePose("wrist centre out of reach")
-        lo1, hi1, lo2, hi2, lo3, hi3, lo4, hi4, lo5, hi5, lo6, hi6 = self._flat_lims
-        pi, two_pi = _PI, _TWO_PI
-        # Joints 1–3 of each arm solution: the 2π-equivalent nearest q_ref,
-        # shifted into the limits if needed (written out: this is the hot path).
-        cands = []
-        for t1, t2, t3 in arms:
-            x1 = r1 + ((t1 + o1) * s1 - r1 + pi) % two_pi - pi
-            if x1 < lo1:
-                x1 += two_pi
-            elif x1 > hi1:
-                x1 -= two_pi
-            if x1 < lo1 or x1 > hi1:
-                continue
-            x2 = r2 + ((t2 + o2) * s2 - r2 + pi) % two_pi - pi
-            if x2 < lo2:
-                x2 += two_pi
-            elif x2 > hi2:
-                x2 -= two_pi
-            if x2 < lo2 or x2 > hi2:
-                continue
-            x3 = r3 + ((t3 + o3) * s3 - r3 + pi) % two_pi - pi
-            if x3 < lo3:
-                x3 += two_pi
-            elif x3 > hi3:
-                x3 -= two_pi
-            if x3 < lo3 or x3 > hi3:
-                continue
-            e1, e2, e3 = x1 - r1, x2 - r2, x3 - r3
-            cands.append((e1 * e1 + e2 * e2 + e3 * e3, x1, x2, x3, t1, t2 + t3))
-        if not cands:
-            raise UnreachablePose(f"all {len(arms)} arm solutions outside the joint limits")
-        cands.sort()
-        t4_hold = r4 * s4 - o4
-        best_cost = math.inf
-        best = None
-        for cost3, x1, x2, x3, t1, t23 in cands:
-            if cost3 >= best_cost:
-                break  # sorted: no later arm can beat the best
-            for t4, t5, t6 in self._wrist(m, t1, t23, t4_hold):
-                x4 = r4 + ((t4 + o4) * s4 - r4 + pi) % two_pi - pi
-                if x4 < lo4:
-                    x4 += two_pi
-                elif x4 > hi4:
-                    x4 -= two_pi
-                if x4 < lo4 or x4 > hi4:
-                    continue
-                x5 = r5 + ((t5 + o5) * s5 - r5 + pi) % two_pi - pi
-                if x5 < lo5:
-                    x5 += two_pi
-                elif x5 > hi5:
-                    x5 -= two_pi
-                if x5 < lo5 or x5 > hi5:
-                    continue
-                x6 = r6 + ((t6 + o6) * s6 - r6 + pi) % two_pi - pi
-                if x6 < lo6:
-                    x6 += two_pi
-                elif x6 > hi6:
-                    x6 -= two_pi
-                if x6 < lo6 or x6 > hi6:
-                    continue
-                e4, e5, e6 = x4 - r4, x5 - r5, x6 - r6
-                cost = cost3 + e4 * e4 + e5 * e5 + e6 * e6
-                if cost < best_cost:
-                    best_cost = cost
-                    best = [x1, x2, x3, x4, x5, x6]
-        if best is None:
+        if status == IK_ARMS_OUTSIDE_LIMITS:
+            p = self.kernel_params
+            arm = _arm(p, bMf, float(q_ref[0]) * p[P_SIGNS] - p[P_OFFSETS])
+            n = sum(1 for k in range(4) if not math.isnan(arm[3 * k]))
+            raise UnreachablePose(f"all {n} arm solutions outside the joint limits")
+        if status == IK_WRISTS_OUTSIDE_LIMITS:
             raise UnreachablePose("every solution has a wrist joint outside the joint limits")
-        return np.array(best)
+        raise KinematicsError(f"opw_ik_nearest: unknown status {status}")  # pragma: no cover
 
     def __repr__(self) -> str:
         a1, a2, b, c1, c2, c3, c4 = self._geom
         return (f"OPWKinematics(a1={a1}, a2={a2}, b={b}, c1={c1}, c2={c2}, c3={c3}, "
                 f"c4={c4}, offsets={self._offsets.tolist()}, signs={self._signs.tolist()})")
+
+
+def _warm_up(params: np.ndarray) -> None:
+    """Run every OPW kernel once (compiles, or loads the cache, outside the cycle)."""
+    q = np.zeros(6)
+    T = np.empty((4, 4))
+    work = np.empty((4, 4))
+    out6 = np.empty(6)
+    out86 = np.empty((MAX_SOLUTIONS, 6))
+    opw_fk(params, q, T)
+    opw_fk_frame(params, q, np.eye(4), work)
+    opw_ik_nearest(params, T, q, out6)
+    opw_ik_nearest_frame(params, work, np.eye(4), q, T, out6)
+    opw_ik_opw(params, T, 0.0, 0.0, out86)
+    opw_ik(params, T, q, out86)
+    _arm(params, T, 0.0)
 
 
 def _check_transform(name: str, value) -> np.ndarray:
@@ -551,6 +870,9 @@ class RobotModel:
         for m in M_flange.values():
             m.setflags(write=False)
         self._chain = _Chain(flange_M, M_flange)
+        # Writeable copies for the kernels (numba types read-only arrays apart).
+        self._kernel_flange_M = {k: v.copy() for k, v in flange_M.items()}
+        self._kernel_M_flange = {k: v.copy() for k, v in M_flange.items()}
         self._pin = None
         # Duck-typed (wtp.profiles is a layer below wtp.model and is not imported).
         if all(hasattr(kinematics, k) for k in ("a1", "a2", "b", "c1", "c2", "c3", "c4")):
@@ -660,13 +982,15 @@ class RobotModel:
         Returns:
             (4, 4) transform [m].
         """
-        try:
-            fM = self._chain.flange_M[frame]
-        except KeyError:
-            raise self._unknown(frame) from None
+        if frame not in self._chain.flange_M:
+            raise self._unknown(frame)
         if self._opw is not None:
-            bMf = self._opw.fk(q)
-            return bMf if frame == "flange" else bMf @ fM
+            if frame == "flange":
+                return self._opw.fk(q)
+            out = np.empty((4, 4))
+            opw_fk_frame(self._opw.kernel_params, _joints6("q", q),
+                         self._kernel_flange_M[frame], out)
+            return out
         return self._pin.fk(q, frame)
 
     def ik_nearest(self, pose, q_ref, frame: str = "flange") -> np.ndarray:
@@ -685,12 +1009,20 @@ class RobotModel:
                 least squares did not converge (URDF).
         """
         try:
-            Mf = self._chain.M_flange[frame]
+            Mf = self._kernel_M_flange[frame]
         except KeyError:
             raise self._unknown(frame) from None
-        if self._opw is not None:
-            bMf = pose if frame == "flange" else np.asarray(pose) @ Mf
-            return self._opw.ik_nearest(bMf, q_ref)
+        opw = self._opw
+        if opw is not None:
+            if frame == "flange":
+                return opw.ik_nearest(pose, q_ref)
+            ref = _joints6("q_ref", q_ref)
+            bMf = np.empty((4, 4))
+            out = np.empty(6)
+            status = opw_ik_nearest_frame(opw.kernel_params, _pose44(pose), Mf, ref, bMf, out)
+            if status:
+                opw._raise_ik(status, bMf, ref, q_ref)
+            return out
         return self._pin.ik_dls(pose, q_ref, frame)
 
     def ik(self, pose, frame: str = "flange") -> np.ndarray:

@@ -20,6 +20,39 @@ and exactly back, joints → counts::
 ``counts`` are int32 on the wire: a value that does not fit raises
 :class:`~wtp.errors.CountRangeError`.
 
+Compiled kernels (see :mod:`wtp._jit`)
+--------------------------------------
+The control cycle's pair (:meth:`JointMap.joints_from_counts_fast`,
+:meth:`JointMap.counts_from_joints_fast`) runs in numba kernels, also
+callable from another ``@kernel`` (the controller's fused cycle)::
+
+    joints_from_counts(jparams, counts6, out6) -> 0
+    counts_from_joints(jparams, q6, out_int64_6) -> 0, or the motor (1–6)
+    count_value(jparams, q6, i) -> float
+
+- ``jparams``: (N_JPARAMS,) float64 = ``JointMap.kernel_params``, built by
+  the constructor (``q = D @ counts + e``, ``counts = A @ q + b``; the
+  kernels skip zero entries of D and A, so a NaN joint only spoils the
+  motors coupled to it):
+
+  ==========  ======  ======================================================
+  name        index   content
+  ==========  ======  ======================================================
+  J_D         0..35   D = rad · decoupling · diag(1/cpd), row-major [rad/count]
+  J_E         36..41  e = −rad · decoupling @ motor_offset_deg [rad]
+  J_A         42..77  A = diag(cpd) · coupling · deg, row-major [count/rad]
+  J_B         78..83  b = cpd · motor_offset_deg [count]
+  ==========  ======  ======================================================
+
+- ``counts6``: (6,) encoder counts, float64 or int64; ``q6``, ``out6``:
+  (6,) float64 joint angles [rad]; ``out_int64_6``: (6,) int64 counts,
+  rounded half away from zero.
+- ``counts_from_joints`` returns 0, or the 1-based number of the first
+  motor whose count does not fit int32 or is not finite (``out_int64_6``
+  then holds the motors before it only); :func:`count_value` gives that
+  motor's unrounded count ``(A @ q + b)[i]`` (0-based ``i``) for the
+  :class:`~wtp.errors.CountRangeError` the method raises.
+
 Notes:
     Rounding is half away from zero (``2.5 → 3``, ``−2.5 → −3``), the rule
     of C's ``lround``, symmetric about zero so that a mirrored joint gives
@@ -39,10 +72,12 @@ import math
 
 import numpy as np
 
+from wtp._jit import kernel
 from wtp.errors import CountRangeError, JointLimitError
 from wtp.model._validate import vector6
 
-__all__ = ["JointMap", "INT32_MIN", "INT32_MAX"]
+__all__ = ["JointMap", "INT32_MIN", "INT32_MAX", "joints_from_counts", "counts_from_joints",
+           "count_value", "N_JPARAMS"]
 
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
@@ -54,6 +89,13 @@ _RAD = math.pi / 180.0
 # Condition number above which a coupling matrix counts as singular.
 _MAX_COUPLING_COND = 1e10
 
+
+# kernel_params layout (JointMap.kernel_params; see the module docstring)
+J_D = 0
+J_E = 36
+J_A = 42
+J_B = 78
+N_JPARAMS = 84
 
 _vector6 = vector6
 
@@ -67,6 +109,61 @@ def _last6(name: str, value) -> np.ndarray:
 
 def _round_half_away(x: np.ndarray) -> np.ndarray:
     return np.trunc(x + np.copysign(0.5, x))
+
+
+# ---------------------------------------------------------------- kernels
+@kernel
+def joints_from_counts(jparams, counts6, out6):
+    """Joint angles [rad] ``D @ counts6 + e`` of six encoder counts into ``out6``.
+
+    Returns:
+        0.
+    """
+    for i in range(6):
+        x = jparams[J_E + i]
+        for k in range(6):
+            c = jparams[J_D + 6 * i + k]
+            if c != 0.0:
+                x += c * counts6[k]
+        out6[i] = x
+    return 0
+
+
+@kernel
+def count_value(jparams, q6, i):
+    """Unrounded count ``(A @ q6 + b)[i]`` of motor ``i`` (0-based)."""
+    x = jparams[J_B + i]
+    for k in range(6):
+        c = jparams[J_A + 6 * i + k]
+        if c != 0.0:
+            x += c * q6[k]
+    return x
+
+
+@kernel
+def counts_from_joints(jparams, q6, out_int64_6):
+    """Encoder counts of joint angles ``q6`` [rad], rounded half away from zero.
+
+    Returns:
+        0, or the 1-based number of the first motor whose count does not fit
+        int32 or is not finite (the motors before it are written).
+    """
+    for i in range(6):
+        x = count_value(jparams, q6, i)
+        if not _ROUND_LO < x < _ROUND_HI:
+            return i + 1
+        out_int64_6[i] = int(x + 0.5) if x >= 0.0 else -int(0.5 - x)
+    return 0
+
+
+def _vector6_arg(value) -> np.ndarray:
+    """Six numbers as a writeable C-contiguous float64 (6,) array (the kernels' argument)."""
+    if not (type(value) is np.ndarray and value.dtype == np.float64
+            and value.flags.c_contiguous and value.flags.writeable):
+        value = np.array(value, dtype=float)
+    if value.shape != (6,):
+        raise ValueError(f"expected 6 numbers, got shape {value.shape}")
+    return value
 
 
 class JointMap:
@@ -87,8 +184,12 @@ class JointMap:
     Notes:
         All methods but the ``*_fast`` ones are vectorised over leading
         dimensions: inputs of shape ``(..., 6)`` give outputs of the same
-        shape. The ``*_fast`` pair handles one 6-vector with precomputed
-        sparse rows in plain Python for the control cycle.
+        shape. The ``*_fast`` pair handles one 6-vector for the control
+        cycle with the kernels of the module docstring.
+
+    Attributes:
+        kernel_params: (N_JPARAMS,) float64 parameters of the kernels
+            (layout in the module docstring); do not modify.
     """
 
     def __init__(self, params, lower=None, upper=None):
@@ -275,18 +376,20 @@ class JointMap:
 
     # ------------------------------------------------------------ fast path
     def _build_fast_path(self) -> None:
+        p = np.empty(N_JPARAMS)
         # joints = D @ counts + e  with D = rad · decoupling · diag(1/cpd), e = −rad · decoupling @ offset
-        d = _RAD * self._decoupling / self._cpd[None, :]
-        e = -_RAD * (self._decoupling @ self._offset)
+        p[J_D:J_D + 36] = (_RAD * self._decoupling / self._cpd[None, :]).ravel()
+        p[J_E:J_E + 6] = -_RAD * (self._decoupling @ self._offset)
         # counts = A @ q + b  with A = diag(cpd) · coupling · deg, b = cpd · offset
-        a = self._cpd[:, None] * self._coupling * _DEG
-        b = self._cpd * self._offset
-        self._fast_to_joints = tuple(
-            (float(e[i]), tuple((k, float(d[i, k])) for k in range(6) if d[i, k] != 0.0))
-            for i in range(6))
-        self._fast_to_counts = tuple(
-            (float(b[i]), tuple((k, float(a[i, k])) for k in range(6) if a[i, k] != 0.0))
-            for i in range(6))
+        p[J_A:J_A + 36] = (self._cpd[:, None] * self._coupling * _DEG).ravel()
+        p[J_B:J_B + 6] = self._cpd * self._offset
+        self.kernel_params = p
+        # Compile (or load the cache) here, not in the cycle.
+        out = np.empty(6)
+        joints_from_counts(p, np.zeros(6), out)
+        joints_from_counts(p, np.zeros(6, dtype=np.int64), out)
+        counts_from_joints(p, out, np.empty(6, dtype=np.int64))
+        count_value(p, out, 0)
 
     def joints_from_counts_fast(self, counts6) -> list[float]:
         """Joint angles [rad] from one set of six counts, for the control cycle.
@@ -300,17 +403,12 @@ class JointMap:
             :meth:`joints_from_counts` to rounding, ~1e-15 relative).
 
         Notes:
-            No validation: the caller hands six finite numbers.
+            No validation: the caller hands six finite numbers. Kernel
+            :func:`joints_from_counts`.
         """
-        if type(counts6) is np.ndarray:
-            counts6 = counts6.tolist()
-        out = []
-        for offset, row in self._fast_to_joints:
-            x = offset
-            for k, coef in row:
-                x += coef * counts6[k]
-            out.append(x)
-        return out
+        out = np.empty(6)
+        joints_from_counts(self.kernel_params, _vector6_arg(counts6), out)
+        return out.tolist()
 
     def counts_from_joints_fast(self, q6) -> list[int]:
         """Encoder set-points from one joint vector [rad], for the control cycle.
@@ -321,25 +419,19 @@ class JointMap:
         Returns:
             list of six Python ints in int32 range (ready for ``struct.pack``),
             rounded half away from zero; equal to :meth:`counts_from_joints`
-            except, possibly, at exact rounding ties.
+            except, possibly, at exact rounding ties. Kernel
+            :func:`counts_from_joints`.
 
         Raises:
             CountRangeError: a count does not fit int32 or is not finite.
                 Joint limits are not checked here (the safety supervisor does).
         """
-        if type(q6) is np.ndarray:
-            q6 = q6.tolist()
-        out = []
-        motor = 0
-        for offset, row in self._fast_to_counts:
-            motor += 1
-            x = offset
-            for k, coef in row:
-                x += coef * q6[k]
-            if not _ROUND_LO < x < _ROUND_HI:
-                raise CountRangeError(motor, x)
-            out.append(int(x + 0.5) if x >= 0.0 else -int(0.5 - x))
-        return out
+        q = _vector6_arg(q6)
+        out = np.empty(6, dtype=np.int64)
+        motor = counts_from_joints(self.kernel_params, q, out)
+        if motor:
+            raise CountRangeError(motor, count_value(self.kernel_params, q, motor - 1))
+        return out.tolist()
 
     def __repr__(self) -> str:
         return (f"JointMap(counts_per_motor_deg={self._cpd.tolist()}, "

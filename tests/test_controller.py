@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-from wtp.errors import UnreachablePose
 from wtp.frames import rotvec_from_matrix
 from wtp.model.joints import JointMap
 from wtp.model.kinematics import RobotModel
@@ -212,20 +211,22 @@ def test_faults_stop_motion_within_one_cycle(reason, fields):
     assert out.q_ref != held
 
 
-def test_ik_failure_becomes_a_hold_reason_not_an_exception(monkeypatch):
+def test_ik_failure_becomes_a_hold_reason_not_an_exception():
+    from wtp.runtime.admittance import STATE_POSITION
+
     world, ctrl = make("kuka-kr6-r900")
     engage(world, ctrl)
     for _ in range(10):
         out = cycle(world, ctrl, PUSH_X)
     held = out.q_ref
-
-    def unreachable(pose, q_ref, frame="flange"):
-        raise UnreachablePose("test: out of reach")
-
-    monkeypatch.setattr(ctrl.model, "ik_nearest", unreachable)
+    # the handle reference jumps 5 m out: far beyond a 0.9 m robot's reach
+    ctrl.admittance.kernel_state[STATE_POSITION] += 5.0
     out = cycle(world, ctrl, PUSH_X)
     assert out.state is SafetyState.HOLD and out.reason == "unreachable"
     assert out.q_ref == held
+    # the reference is pulled back to the held set-point
+    handle = ctrl.model.fk(held, "handle")[:3, 3]
+    assert np.linalg.norm(np.array(out.handle_ref_position) - handle) < 1e-9
 
 
 def test_joint_speed_limit_is_enforced_on_the_set_point():
@@ -426,3 +427,35 @@ def test_an_unstable_virtual_mass_is_stopped_as_an_oscillation():
     assert (out.state, out.reason) in ((SafetyState.HOLD, "oscillation"),
                                        (SafetyState.FAULT, "sensor_range"))
     assert SafetyState.GUIDING in states
+
+
+def test_a_robot_without_closed_form_ik_follows_the_same_push(tmp_path):
+    """The general path (URDF model, pinocchio FK and damped least-squares
+    IK) and the compiled OPW path give the same set-points for one push."""
+    from test_kinematics import _urdf_from_opw
+
+    from wtp.profiles import UrdfKinematics
+
+    world_a, a = make("kuka-kr6-r900", noise=False)
+    world_b, _ = make("kuka-kr6-r900", noise=False)
+    robot = world_a.robot
+    path = tmp_path / "kr6.urdf"
+    path.write_text(_urdf_from_opw(robot.kinematics))
+    model = RobotModel(UrdfKinematics(path, "base_link", "tool0"), robot.joint_lower,
+                       robot.joint_upper, a.model.flange_M("sensor"), TOOL.sensor_M_handle,
+                       TOOL.sensor_M_tcp)
+    assert model.opw is None and a.model.opw is not None
+    b = Controller(model, a.joint_map, TOOL, zero_state(), a.limits, RATE,
+                   joint_max_speed=robot.joint_max_speed, gravity=robot.gravity,
+                   estimator_options={"position_noise": 1e-6, "orientation_noise": 1e-5})
+    b.start(world_b.q)
+    assert b.arm(gravity_check_ok=True).state is SafetyState.ARMED
+    engage(world_a, a)
+    engage(world_b, b)
+    for _ in range(int(0.4 * RATE)):
+        out_a = cycle(world_a, a, PUSH_X)
+        out_b = cycle(world_b, b, PUSH_X)
+        assert out_b.state is out_a.state is SafetyState.GUIDING
+        np.testing.assert_allclose(out_b.q_ref, out_a.q_ref, atol=1e-7)
+        np.testing.assert_allclose(b.cycle_values, a.cycle_values, atol=1e-6)
+    assert np.linalg.norm(np.array(out_a.handle_twist[:3])) > 0.1

@@ -436,9 +436,13 @@ class Compensator:
         om[:] = omega
         g = self._g
         g[:] = g_base
-        o = self.kernel_out
-        compensate(self.kernel_params, raw, R, av, al, om, g, o)
-        v = o.tolist()
+        compensate(self.kernel_params, raw, R, av, al, om, g, self.kernel_out)
+        return self._publish()
+
+    def _publish(self) -> ContactWrench:
+        """Fill ``self.output`` from ``kernel_out`` (also after a caller's
+        kernel ran :func:`compensate` into it)."""
+        v = self.kernel_out.tolist()
         out = self.output
         out.load_in_sensor = v[O_LOAD:O_LOAD + 6]
         out.in_sensor = tuple(v[O_IN_SENSOR:O_IN_SENSOR + 6])

@@ -35,10 +35,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wtp.errors import WtpError
-from wtp.runtime.admittance import Admittance
-from wtp.runtime.compensation import Compensator, ContactWrench
-from wtp.runtime.kalman import MotionEstimate, MotionEstimator
+from wtp._jit import kernel
+from wtp.errors import UnreachablePose, WtpError
+from wtp.model.kinematics import matmul44, opw_fk_frame, opw_ik_nearest
+from wtp.runtime import admittance as _adm
+from wtp.runtime import compensation as _comp
+from wtp.runtime import kalman as _kf
+from wtp.runtime.admittance import Admittance, admittance_step
+from wtp.runtime.compensation import Compensator, ContactWrench, compensate
+from wtp.runtime.kalman import MotionEstimate, MotionEstimator, estimator_step
 from wtp.runtime.safety import (
     Reason,
     SafetyInputs,
@@ -47,7 +52,8 @@ from wtp.runtime.safety import (
     SafetyThresholds,
 )
 
-__all__ = ["ControllerInputs", "ControllerOutputs", "Controller", "quaternion_from_rows"]
+__all__ = ["ControllerInputs", "ControllerOutputs", "Controller", "quaternion_from_rows",
+           "CYCLE_VALUES", "CYCLE_VALUES_SIZE"]
 
 _GUIDING = SafetyState.GUIDING  # module alias: cheaper than the Enum lookup
 _NONE = Reason.NONE
@@ -60,10 +66,23 @@ _BAD_WRENCH_STATUS = 0x80000000
 def quaternion_from_rows(r) -> tuple:
     """Unit quaternion (x, y, z, w) of a rotation given as 3 rows of floats.
 
-    Same convention as :func:`wtp.frames.quaternion_from_matrix` (``w ≥ 0``),
-    on plain floats for the control cycle.
+    Same convention as :func:`wtp.frames.quaternion_from_matrix` (``w ≥ 0``);
+    the cycle's kernel uses the same code (:func:`_quaternion_into`).
     """
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r
+    T = np.zeros((4, 4))
+    T[:3, :3] = r
+    q = np.zeros(4)
+    _quaternion_into(T, q, 0)
+    return tuple(q.tolist())
+
+
+@kernel
+def _quaternion_into(T, out, at):
+    """Unit quaternion (x, y, z, w, ``w ≥ 0``) of the rotation of ``T`` into
+    ``out[at:at + 4]``."""
+    m00, m01, m02 = T[0, 0], T[0, 1], T[0, 2]
+    m10, m11, m12 = T[1, 0], T[1, 1], T[1, 2]
+    m20, m21, m22 = T[2, 0], T[2, 1], T[2, 2]
     t = m00 + m11 + m22
     if t > 0.0:
         s = math.sqrt(t + 1.0) * 2.0
@@ -80,7 +99,160 @@ def quaternion_from_rows(r) -> tuple:
     n = 1.0 / math.sqrt(x * x + y * y + z * z + w * w)
     if w < 0.0:
         n = -n
-    return (x * n, y * n, z * n, w * n)
+    out[at] = x * n
+    out[at + 1] = y * n
+    out[at + 2] = z * n
+    out[at + 3] = w * n
+    return 0
+
+
+#: Layout of :attr:`Controller.cycle_values` (float64): the cycle's numbers
+#: in the order of the session's cycle record from its ``q`` field on
+#: (:func:`wtp.session.cycle_layout`), so a recorder copies them in one slice.
+CYCLE_VALUES = {
+    "q": 0,                                   # (6,) measured joints [rad]
+    "counts_command": 6,                      # (6,) set-point counts
+    "q_command": 12,                          # (6,) set-point [rad]
+    "wrench_raw_in_sensor": 18,               # (6,) raw wrench used
+    "wrench_contact_at_handle_in_base": 24,   # (6,)
+    "wrench_contact_in_sensor": 30,           # (6,)
+    "linear_acceleration_in_sensor": 36,      # (3,)
+    "angular_velocity_in_sensor": 39,         # (3,)
+    "angular_acceleration_in_sensor": 42,     # (3,)
+    "position_sensor_in_base": 45,            # (3,) measured
+    "quaternion_sensor_in_base": 48,          # (4,)
+    "position_tcp_in_base": 52,               # (3,) measured
+    "quaternion_tcp_in_base": 55,             # (4,)
+    "position_flange_in_base": 59,            # (3,) measured
+    "quaternion_flange_in_base": 62,          # (4,)
+}
+CYCLE_VALUES_SIZE = 66
+_CV_Q, _CV_CMD, _CV_RAW, _CV_HB, _CV_S, _CV_MOTION, _CV_POSES = 0, 6, 18, 24, 30, 36, 45
+# the other modules' layouts, as module constants of this one (frozen at compile time)
+_EST_A = _kf.O_LINEAR_ACCELERATION
+_EST_W = _kf.O_ANGULAR_VELOCITY
+_EST_AL = _kf.O_ANGULAR_ACCELERATION
+_COMP_HB = _comp.O_AT_HANDLE
+_COMP_S = _comp.O_IN_SENSOR
+_COMP_F = _comp.O_FILTERED
+_ADM_P = _adm.OUT_POSITION
+_ADM_R = _adm.OUT_ROTATION
+_ADM_T = _adm.OUT_TWIST
+
+# candidate information (Controller._cand_info)
+_CI_TCP, _CI_LIMITED, _CI_SPEED, _CI_SIZE = 0, 3, 4, 5
+
+#: :func:`_cycle_candidate` status: the admittance refused the step (bad dt)
+_CAND_BAD_DT = 100
+#: what the IK statuses mean (for the unreachable detail)
+_IK_STATUS = {1: "target not finite", 2: "reference not finite", 3: "out of reach",
+              4: "arm joints outside their limits", 5: "wrist joints outside their limits"}
+
+
+@kernel
+def _cycle_motion(bMs, sMt, sMf, bMt, bMf, R, raw, est_state, est_params, est_out,
+                  comp_params, comp_out, g3, cv):
+    """Poses, motion estimate and contact wrench of a cycle, from the measured
+    sensor pose ``bMs``; the numbers go to ``cv`` (:data:`CYCLE_VALUES`).
+
+    Returns:
+        the estimator's status (0: ok).
+    """
+    matmul44(bMs, sMt, bMt)
+    matmul44(bMs, sMf, bMf)
+    k = _CV_POSES
+    for T in (bMs, bMt, bMf):
+        cv[k] = T[0, 3]
+        cv[k + 1] = T[1, 3]
+        cv[k + 2] = T[2, 3]
+        _quaternion_into(T, cv, k + 3)
+        k += 7
+    st = estimator_step(est_state, est_params, bMs[0, 3], bMs[1, 3], bMs[2, 3],
+                        cv[_CV_POSES + 3], cv[_CV_POSES + 4], cv[_CV_POSES + 5],
+                        cv[_CV_POSES + 6], est_out)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = bMs[i, j]
+    a = est_out[_EST_A:_EST_A + 3]
+    w = est_out[_EST_W:_EST_W + 3]
+    al = est_out[_EST_AL:_EST_AL + 3]
+    compensate(comp_params, raw, R, a, al, w, g3, comp_out)
+    for i in range(6):
+        cv[_CV_RAW + i] = raw[i]
+        cv[_CV_HB + i] = comp_out[_COMP_HB + i]
+        cv[_CV_S + i] = comp_out[_COMP_S + i]
+    for i in range(3):
+        cv[_CV_MOTION + i] = a[i]
+        cv[_CV_MOTION + 3 + i] = w[i]
+        cv[_CV_MOTION + 6 + i] = al[i]
+    return st
+
+
+@kernel
+def _cycle_front_opw(opw, q, fMs, sMt, sMf, bMs, bMt, bMf, R, raw, est_state, est_params,
+                     est_out, comp_params, comp_out, g3, cv):
+    """:func:`_cycle_motion` of the measured joints ``q`` of an OPW robot."""
+    opw_fk_frame(opw, q, fMs, bMs)
+    for i in range(6):
+        cv[_CV_Q + i] = q[i]
+    return _cycle_motion(bMs, sMt, sMf, bMt, bMf, R, raw, est_state, est_params, est_out,
+                         comp_params, comp_out, g3, cv)
+
+
+@kernel
+def _cycle_candidate(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt,
+                     bMh, target, work, q_ref, dq_max, handle_to_tcp, handle_arm,
+                     cand, info):
+    """The candidate set-point of a guiding cycle (OPW robots).
+
+    Admittance step with the filtered contact wrench, the flange target of
+    the new handle reference, the IK nearest ``q_ref``, the joint speed limit
+    (all joints scaled by one factor), and the candidate's TCP position.
+
+    Returns:
+        0; :data:`_CAND_BAD_DT`; or the IK status (1–5, ``cand`` not written).
+    """
+    st = admittance_step(adm_state, adm_params,
+                         comp_out[_COMP_F:_COMP_F + 6], dt, adm_out)
+    if st != 0:
+        return _CAND_BAD_DT
+    p = _ADM_P
+    r = _ADM_R
+    for i in range(3):
+        bMh[i, 0] = adm_out[r + 3 * i]
+        bMh[i, 1] = adm_out[r + 3 * i + 1]
+        bMh[i, 2] = adm_out[r + 3 * i + 2]
+        bMh[i, 3] = adm_out[p + i]
+    bMh[3, 0] = 0.0
+    bMh[3, 1] = 0.0
+    bMh[3, 2] = 0.0
+    bMh[3, 3] = 1.0
+    matmul44(bMh, hMf, target)
+    st = opw_ik_nearest(opw, target, q_ref, cand)
+    if st != 0:
+        return st
+    scale = 1.0
+    for i in range(6):
+        d = abs(cand[i] - q_ref[i])
+        if d * scale > dq_max[i]:
+            scale = dq_max[i] / d
+    if scale < 1.0:
+        for i in range(6):
+            cand[i] = q_ref[i] + scale * (cand[i] - q_ref[i])
+        opw_fk_frame(opw, cand, fMt, work)
+        for i in range(3):
+            info[_CI_TCP + i] = work[i, 3]
+        info[_CI_LIMITED] = 1.0
+    else:
+        hx, hy, hz = handle_to_tcp[0], handle_to_tcp[1], handle_to_tcp[2]
+        for i in range(3):
+            info[_CI_TCP + i] = bMh[i, 3] + bMh[i, 0] * hx + bMh[i, 1] * hy + bMh[i, 2] * hz
+        info[_CI_LIMITED] = 0.0
+    t = _ADM_T
+    v = math.sqrt(adm_out[t] ** 2 + adm_out[t + 1] ** 2 + adm_out[t + 2] ** 2)
+    w = math.sqrt(adm_out[t + 3] ** 2 + adm_out[t + 4] ** 2 + adm_out[t + 5] ** 2)
+    info[_CI_SPEED] = v + handle_arm * w
+    return 0
 
 
 @dataclass(slots=True)
@@ -228,11 +400,29 @@ class Controller:
         # |sensor origin − handle point|: bounds the sensor-origin speed that
         # a commanded rotation about the handle causes
         self._handle_arm = float(np.linalg.norm(sMh[:3, 3]))
-        # handle → flange, for composing the IK target on floats (OPW models)
-        self._handle_M_flange = None
-        if getattr(robot_model, "opw", None) is not None:
-            hMf = np.linalg.inv(np.asarray(robot_model.flange_M("handle"), dtype=float))
-            self._handle_M_flange = tuple(tuple(r) for r in hMf[:3].tolist())
+        # arrays of the cycle's kernels (allocated once; see CYCLE_VALUES)
+        opw = getattr(robot_model, "opw", None)
+        self._opw = None if opw is None else opw.kernel_params
+        fMs = np.ascontiguousarray(robot_model.flange_M("sensor"), dtype=float)
+        self._fMs = fMs
+        self._sMt = np.ascontiguousarray(sMt)
+        self._sMf = np.ascontiguousarray(np.linalg.inv(fMs))
+        self._fMt = np.ascontiguousarray(fMs @ sMt)
+        self._hMf = np.ascontiguousarray(np.linalg.inv(fMs @ sMh))
+        self._bMs, self._bMt, self._bMf = np.eye(4), np.eye(4), np.eye(4)
+        self._bMh, self._target, self._work = np.eye(4), np.eye(4), np.eye(4)
+        self._R = np.eye(3)
+        self._q_in = np.zeros(6)
+        self._raw_in = np.zeros(6)
+        self._g_arr = np.array(self._g)
+        self._q_ref_arr = np.zeros(6)
+        self._dq_max_arr = np.array(self._dq_max)
+        self._handle_to_tcp_arr = np.array(self._handle_to_tcp)
+        self._cand = np.zeros(6)
+        self._cand_info = np.zeros(_CI_SIZE)
+        #: the cycle's numbers in the session record's order (CYCLE_VALUES),
+        #: overwritten by each step
+        self.cycle_values = np.zeros(CYCLE_VALUES_SIZE)
         self._manip = manipulability
         self._manip_every = int(manipulability_every)
         self._manip_count = 0
@@ -318,6 +508,14 @@ class Controller:
         out = self.output
         out.q_ref = q
         out.counts = self._counts
+        self._set_command(q, self._counts)
+
+    def _set_command(self, q_ref, counts) -> None:
+        """The set-point into the kernels' array and ``cycle_values``."""
+        self._q_ref_arr[:] = q_ref
+        cv = self.cycle_values
+        cv[_CV_CMD:_CV_CMD + 6] = counts
+        cv[_CV_CMD + 6:_CV_CMD + 12] = q_ref
 
     def set_zero(self, zero) -> None:
         """Use a new zero state (its bias) from the next step on.
@@ -399,12 +597,6 @@ class Controller:
         if self._q_ref is None:
             self.start(q_meas)
         si = self._si
-        # 1-3: pose, motion, contact wrench
-        bMs = self.model.fk(q_meas, "sensor")
-        rows = bMs[:3].tolist()
-        R = (rows[0][:3], rows[1][:3], rows[2][:3])
-        motion = self.estimator.step((rows[0][3], rows[1][3], rows[2][3]),
-                                     quaternion_from_rows(R))
         raw = inp.raw_wrench
         if type(raw) is np.ndarray:
             raw = raw.tolist()
@@ -413,9 +605,23 @@ class Controller:
             raw = self._raw_last
             status = status or _BAD_WRENCH_STATUS
         self._raw_last = raw
-        contact = self.compensator.step(raw, R, motion.linear_acceleration,
-                                        motion.angular_acceleration, motion.angular_velocity,
-                                        self._g)
+        # 1-3: pose, motion, contact wrench (one kernel call)
+        self._raw_in[:] = raw
+        est, comp = self.estimator, self.compensator
+        if self._opw is not None:
+            self._q_in[:] = q_meas
+            _cycle_front_opw(self._opw, self._q_in, self._fMs, self._sMt, self._sMf, self._bMs,
+                             self._bMt, self._bMf, self._R, self._raw_in, est.kernel_state,
+                             est.kernel_params, est.kernel_out, comp.kernel_params,
+                             comp.kernel_out, self._g_arr, self.cycle_values)
+        else:
+            self._bMs[:] = self.model.fk(q_meas, "sensor")
+            self.cycle_values[_CV_Q:_CV_Q + 6] = q_meas
+            _cycle_motion(self._bMs, self._sMt, self._sMf, self._bMt, self._bMf, self._R,
+                          self._raw_in, est.kernel_state, est.kernel_params, est.kernel_out,
+                          comp.kernel_params, comp.kernel_out, self._g_arr, self.cycle_values)
+        motion = est._publish()
+        contact = comp._publish()
         # safety inputs common to every state
         si.deadman = inp.deadman
         si.robot_fault = inp.robot_fault
@@ -440,14 +646,46 @@ class Controller:
         adm_out = None
         # 4: candidate set-point, only while guiding
         if self.safety.output.state is _GUIDING:
-            adm_out = self.admittance.step(filt, self.dt)
             self._adm_synced = False
             try:
-                cand, limited, tcp = self._candidate(adm_out, q_ref)
+                if self._opw is not None:
+                    adm = self.admittance
+                    st = _cycle_candidate(self._opw, adm.kernel_state, adm.kernel_params,
+                                          comp.kernel_out, self.dt, adm.kernel_out, self._hMf,
+                                          self._fMt, self._bMh, self._target, self._work,
+                                          self._q_ref_arr, self._dq_max_arr,
+                                          self._handle_to_tcp_arr, self._handle_arm,
+                                          self._cand, self._cand_info)
+                    if st == _CAND_BAD_DT:
+                        raise ValueError(f"bad control period {self.dt!r}")
+                    adm_out = adm._publish()
+                    if st != 0:
+                        raise UnreachablePose(f"inverse kinematics: status {st} "
+                                              f"({_IK_STATUS.get(st, 'unknown')})")
+                    cand = tuple(self._cand.tolist())
+                    info = self._cand_info.tolist()
+                    tcp = (info[0], info[1], info[2])
+                    limited = info[_CI_LIMITED] != 0.0
+                    si.commanded_speed = info[_CI_SPEED]
+                else:
+                    adm_out = self.admittance.step(filt, self.dt)
+                    cand, limited, tcp = self._candidate(adm_out, q_ref)
+                    tw = adm_out.twist
+                    si.commanded_speed = (
+                        math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+                        + self._handle_arm * math.sqrt(tw[3] * tw[3] + tw[4] * tw[4]
+                                                       + tw[5] * tw[5]))
                 counts = self.joint_map.counts_from_joints_fast(cand)
             except WtpError:
                 cand = None
                 si.unreachable = True
+                if adm_out is None:
+                    adm_out = self.admittance.output
+                tw = adm_out.twist
+                si.commanded_speed = (
+                    math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+                    + self._handle_arm * math.sqrt(tw[3] * tw[3] + tw[4] * tw[4]
+                                                   + tw[5] * tw[5]))
             if cand is not None:
                 si.joint_candidate = cand
                 si.joint_previous = q_ref
@@ -462,10 +700,6 @@ class Controller:
                         si.manipulability_previous = self._manip_last
                         self._manip_last = m
                         out.manipulability = m
-            tw = adm_out.twist
-            si.commanded_speed = (math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
-                                  + self._handle_arm * math.sqrt(
-                                      tw[3] * tw[3] + tw[4] * tw[4] + tw[5] * tw[5]))
         else:
             si.commanded_speed = 0.0
         # 5: decide
@@ -473,6 +707,7 @@ class Controller:
         if dec.motion_allowed and cand is not None:
             self._q_ref = cand
             self._counts = tuple(counts)
+            self._set_command(cand, counts)
             self._tcp_prev = si.tcp_candidate
             if limited:
                 # the set-point lags the admittance: pull its pose back
@@ -491,7 +726,7 @@ class Controller:
         out.raw_wrench = raw
         out.contact = contact
         out.motion = motion
-        out.pose_sensor_in_base = bMs
+        out.pose_sensor_in_base = self._bMs
         a = self.admittance.output
         out.handle_ref_position = a.position
         out.handle_ref_rotation = a.rotation
@@ -501,22 +736,9 @@ class Controller:
         return out
 
     def _candidate(self, adm_out, q_ref):
-        """IK of the admittance reference, joint speed limit, TCP position."""
-        if self._handle_M_flange is not None:
-            # OPW: compose the flange pose on floats and hand nested lists
-            (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = adm_out.rotation
-            px, py, pz = adm_out.position
-            (e00, e01, e02, ex), (e10, e11, e12, ey), (e20, e21, e22, ez) = self._handle_M_flange
-            bMf = ((a0 * e00 + a1 * e10 + a2 * e20, a0 * e01 + a1 * e11 + a2 * e21,
-                    a0 * e02 + a1 * e12 + a2 * e22, px + a0 * ex + a1 * ey + a2 * ez),
-                   (b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21,
-                    b0 * e02 + b1 * e12 + b2 * e22, py + b0 * ex + b1 * ey + b2 * ez),
-                   (c0 * e00 + c1 * e10 + c2 * e20, c0 * e01 + c1 * e11 + c2 * e21,
-                    c0 * e02 + c1 * e12 + c2 * e22, pz + c0 * ex + c1 * ey + c2 * ez),
-                   (0.0, 0.0, 0.0, 1.0))
-            cand = self.model.ik_nearest(bMf, q_ref, "flange").tolist()
-        else:
-            cand = self.model.ik_nearest(adm_out.pose(), q_ref, "handle").tolist()
+        """IK of the admittance reference, joint speed limit, TCP position
+        (robots without a closed-form IK; OPW robots use :func:`_cycle_candidate`)."""
+        cand = self.model.ik_nearest(adm_out.pose(), q_ref, "handle").tolist()
         dq_max = self._dq_max
         scale = 1.0
         for i in range(6):

@@ -264,6 +264,7 @@ def _replay_cell(robot, sensor, feedback, records, pace_s, on_end=None):
     cell.sensor = ft
     cell.sensor_profile = sensor
     cell._sensing_R_raw = np.asarray(sensor.sensing_R_raw, dtype=float)
+    cell._sensing_rows = tuple(tuple(r) for r in cell._sensing_R_raw.tolist())
     cell._axes_identity = bool(np.allclose(cell._sensing_R_raw, np.eye(3)))
     return cell
 

@@ -75,7 +75,7 @@ def test_subprocess_serves_robot_and_sensor_then_ends_after_duration(tmp_path):
                     continue
                 fb = fb_new
                 if target is None:
-                    target = fb.counts.copy()
+                    target = np.array(fb.counts)
                     target[0] += 2000                      # ≈ 2.9 motor degrees
                 link.send_answer(fb.seq, target, True, 150.0, True, hold=False,
                                  reset_faults=True)

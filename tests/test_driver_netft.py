@@ -62,8 +62,8 @@ def test_record_layout_is_big_endian_as_documented():
     raw = struct.pack(">III6i", 7, 9, 0, 1, -2, 3, -4, 5, -6)
     sample = decode_record(raw, si_per_count=np.full(6, 0.5))
     assert (sample.rdt_seq, sample.ft_seq, sample.status) == (7, 9, 0)
-    assert sample.counts.tolist() == [1, -2, 3, -4, 5, -6]
-    assert sample.wrench.tolist() == [0.5, -1, 1.5, -2, 2.5, -3]
+    assert list(sample.counts) == [1, -2, 3, -4, 5, -6]
+    assert list(sample.wrench) == [0.5, -1, 1.5, -2, 2.5, -3]
     assert encode_request(CMD_START_REALTIME, 0) == b"\x12\x34\x00\x02\x00\x00\x00\x00"
     assert encode_request(CMD_SET_BIAS, 0) == b"\x12\x34\x00\x42\x00\x00\x00\x00"
     for bad in (raw[:-1], raw + b"\0", b"", raw * 2):
@@ -87,7 +87,7 @@ def test_imperial_units_are_converted_to_si():
         driver.start()
         sim.step_once()
         sample = _read(driver)
-    assert sample.wrench[:3] == pytest.approx([LBF_IN_N, -0.5 * LBF_IN_N, 0.25 * LBF_IN_N])
+    assert list(sample.wrench[:3]) == pytest.approx([LBF_IN_N, -0.5 * LBF_IN_N, 0.25 * LBF_IN_N])
     assert sample.wrench[3] == pytest.approx(LBF_IN_IN_NM)
     assert sample.wrench[5] == pytest.approx(LBF_IN_IN_NM / 2000)
 
@@ -126,12 +126,12 @@ def test_start_stop_count_and_bias():
             samples.append(_read(driver))
         assert [s.rdt_seq for s in samples] == [1, 2, 3, 4, 5]
         assert [s.counts[5] for s in samples] == [1, 2, 3, 4, 5]
-        assert samples[0].wrench[:3] == pytest.approx([1.0, -2.0, 3.0])
+        assert list(samples[0].wrench[:3]) == pytest.approx([1.0, -2.0, 3.0])
         assert all(s.ok for s in samples)
         driver.bias()                               # subtracts sample 5 from now on
         sim.step_once()
         biased = _read(driver)
-        assert biased.counts.tolist() == [0, 0, 0, 0, 0, 1]
+        assert list(biased.counts) == [0, 0, 0, 0, 0, 1]
         driver.stop()
         assert sim.step_once() is False and _read(driver, 0.01) is None
         driver.start(sample_count=3)                # exactly three records

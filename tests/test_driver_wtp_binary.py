@@ -96,7 +96,7 @@ def _cycle(driver, link, answer=True, offset=7, **kw):
     link.begin_cycle()
     fb = driver.receive(time.monotonic() + 0.05 if answer != "poll" else time.monotonic())
     if fb is not None and answer:
-        driver.send_answer(fb.seq, fb.counts + offset, True, 120.0, True, False, **kw)
+        driver.send_answer(fb.seq, np.add(fb.counts, offset), True, 120.0, True, False, **kw)
     link.end_cycle(0.05 if (answer and fb is not None) else 0.0)
     return fb
 
@@ -132,7 +132,7 @@ def test_answer_matches_the_documented_layout():
 def test_feedback_round_trip(seq, time_us, counts, buttons, mode, faults):
     fb = decode_feedback(encode_feedback(seq, time_us * 1e-6, counts, buttons, mode, faults))
     assert (fb.seq, fb.buttons, fb.mode, fb.fault_bits) == (seq, buttons, mode, faults)
-    assert fb.counts.tolist() == counts
+    assert list(fb.counts) == counts
     assert fb.time_s == pytest.approx(time_us * 1e-6, abs=1e-6)
 
 
@@ -201,12 +201,12 @@ def test_exchange_commands_the_plant_with_the_answered_counts():
     with driver, link:
         fbs = [_cycle(driver, link) for _ in range(20)]
     assert [fb.seq for fb in fbs] == list(range(1, 21))
-    assert fbs[3].counts.tolist() == [1003, -1997, 3003, -3997, 5003, -5997]
+    assert list(fbs[3].counts) == [1003, -1997, 3003, -3997, 5003, -5997]
     assert fbs[3].buttons == Button.DEADMAN and fbs[3].mode == 1
     assert fbs[3].time_s == pytest.approx(0.003)
     assert len(plant.commands) == 20
     cycle, counts, hold = plant.commands[5]
-    assert cycle == 5 and counts.tolist() == (fbs[5].counts + 7).tolist() and hold is False
+    assert cycle == 5 and counts.tolist() == (np.add(fbs[5].counts, 7)).tolist() and hold is False
     assert link.counters.on_time == 20 and link.counters.missing == 0
     assert driver.stats.received == 20 and driver.stats.sent == 20
     assert driver.stats.dropped == driver.stats.late == driver.stats.malformed == 0
@@ -372,12 +372,12 @@ def test_late_answer_is_counted_and_not_applied():
         link.begin_cycle()
         fb1 = driver.receive(time.monotonic() + 0.05)
         link.end_cycle(0.0)                         # the answer misses cycle 1
-        driver.send_answer(fb1.seq, fb1.counts + 100, True, 1.0, True, False)
+        driver.send_answer(fb1.seq, np.add(fb1.counts, 100), True, 1.0, True, False)
         fb2 = _cycle(driver, link)                  # cycle 2 reads the late one first
     assert link.counters.late == 1 and link.counters.missing == 1
     assert link.counters.on_time == 1
     assert [c[0] for c in plant.commands] == [1]
-    assert plant.commands[0][1].tolist() == (fb2.counts + 7).tolist()
+    assert plant.commands[0][1].tolist() == np.add(fb2.counts, 7).tolist()
 
 
 def test_threaded_clock_against_a_pc_loop():

@@ -114,25 +114,26 @@ class NetFTConfig:
         return np.array([f, f, f, t, t, t])
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class FTSample:
-    """One RDT record, converted.
+    """One RDT record, converted (a value: do not modify; not frozen, as
+    a frozen dataclass costs four times as much to build, once per cycle).
 
     Attributes:
         rdt_seq: RDT sequence number (one per record sent).
         ft_seq: the sensor's internal sample number.
         status: status word (0 OK; bit 31 error: saturation, gauge fault...).
-        wrench: (6,) [Fx Fy Fz N, Tx Ty Tz N·m] in the sensor's raw axes
-            (load convention, as measured; bias not removed).
-        counts: (6,) int64 raw counts.
+        wrench: 6 floats [Fx Fy Fz N, Tx Ty Tz N·m] in the sensor's raw
+            axes (load convention, as measured; bias not removed), a tuple.
+        counts: 6 raw counts, a tuple of ints.
         recv_time: ``time.monotonic()`` at reception [s].
     """
 
     rdt_seq: int
     ft_seq: int
     status: int
-    wrench: np.ndarray
-    counts: np.ndarray
+    wrench: tuple
+    counts: tuple
     recv_time: float = 0.0
 
     @property
@@ -218,12 +219,12 @@ def encode_record(rdt_seq: int, ft_seq: int, status: int, counts, out: bytearray
     return out
 
 
-def decode_record(data, nbytes: int | None = None, si_per_count: np.ndarray | None = None,
+def decode_record(data, nbytes: int | None = None, si_per_count=None,
                   recv_time: float = 0.0) -> FTSample:
     """Decode one RDT record (PC side).
 
     Args:
-        si_per_count: (6,) scale (default 1: the wrench is in counts).
+        si_per_count: 6 scale factors (default 1: the wrench is in counts).
 
     Raises:
         ProtocolError: the datagram is not exactly one record.
@@ -232,9 +233,12 @@ def decode_record(data, nbytes: int | None = None, si_per_count: np.ndarray | No
     if n != RECORD_SIZE:
         raise ProtocolError(f"RDT record: length {n}, expected {RECORD_SIZE}")
     rdt_seq, ft_seq, status, c0, c1, c2, c3, c4, c5 = _RECORD.unpack_from(data, 0)
-    counts = np.array((c0, c1, c2, c3, c4, c5), dtype=np.int64)
-    wrench = counts * si_per_count if si_per_count is not None else counts.astype(float)
-    return FTSample(rdt_seq, ft_seq, status, wrench, counts, recv_time)
+    if si_per_count is None:
+        wrench = (float(c0), float(c1), float(c2), float(c3), float(c4), float(c5))
+    else:
+        s0, s1, s2, s3, s4, s5 = si_per_count
+        wrench = (c0 * s0, c1 * s1, c2 * s2, c3 * s3, c4 * s4, c5 * s5)
+    return FTSample(rdt_seq, ft_seq, status, wrench, (c0, c1, c2, c3, c4, c5), recv_time)
 
 
 class NetFTDriver(DatagramDriver):
@@ -256,7 +260,7 @@ class NetFTDriver(DatagramDriver):
         if config is None:
             config = read_netft_config(host, http_port, timeout)
         self.config = config
-        self._scale = config.si_per_count
+        self._scale = tuple(float(x) for x in config.si_per_count)
         super().__init__(local_host, local_port, host, port, buffer_size=2048)
         self._tracker = SequenceTracker(self.stats)
         self.status_errors = 0

@@ -56,14 +56,16 @@ ANSWER_SIZE = _ANSWER.size + 4              # 44
 _INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class RobotFeedback:
-    """One robot → PC feedback message.
+    """One robot → PC feedback message (a value: do not modify; not frozen
+    because a frozen dataclass costs four times as much to build, once per
+    control cycle).
 
     Attributes:
         seq: cycle sequence number (u32).
         time_s: the controller's clock [s] (µs resolution on the wire).
-        counts: (6,) int64 motor encoder counts.
+        counts: 6 motor encoder counts, a tuple of ints.
         buttons: handle button bits (:class:`wtp.drivers.base.Button`).
         mode: controller mode (:class:`wtp.drivers.base.Mode`).
         fault_bits: controller faults (:class:`wtp.drivers.base.Fault`).
@@ -73,7 +75,7 @@ class RobotFeedback:
 
     seq: int
     time_s: float
-    counts: np.ndarray
+    counts: tuple
     buttons: int
     mode: int
     fault_bits: int
@@ -183,8 +185,8 @@ def decode_feedback(data, nbytes: int | None = None, recv_time: float = 0.0) -> 
     (crc,) = _CRC.unpack_from(data, _FEEDBACK.size)
     if crc != zlib.crc32(memoryview(data)[:_FEEDBACK.size]):
         raise ProtocolError("wtp-binary feedback: CRC mismatch")
-    return RobotFeedback(seq, time_us * 1e-6, np.array((c0, c1, c2, c3, c4, c5), dtype=np.int64),
-                         buttons, mode, fault_bits, recv_time)
+    return RobotFeedback(seq, time_us * 1e-6, (c0, c1, c2, c3, c4, c5), buttons, mode,
+                         fault_bits, recv_time)
 
 
 def encode_answer(seq: int, setpoint_counts, status: int, max_force: float,

@@ -30,16 +30,17 @@ from wtp.errors import DriverError
 __all__ = ["RobotSample", "Cell", "SimCell", "open_sim_cell"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class RobotSample:
-    """One robot feedback message, protocol-independent.
+    """One robot feedback message, protocol-independent (a value: do not
+    modify; not frozen, which would cost four times as much per cycle).
 
     Attributes:
         seq: the message's sequence number (wtp-binary seq or RSI IPOC).
         time_s: the controller's clock [s] (RSI: IPOC / 1000).
         q: 6 measured joint angles [rad] (decoded with the profile's map), a
             tuple of floats (cheap per cycle; ``np.asarray`` it for arithmetic).
-        counts: (6,) int64 encoder counts, or ``None`` (RSI).
+        counts: 6 encoder counts (a tuple of ints), or ``None`` (RSI).
         buttons: handle bits (:class:`wtp.drivers.base.Button`).
         mode: :class:`wtp.drivers.base.Mode`.
         fault_bits: :class:`wtp.drivers.base.Fault` bits.
@@ -48,8 +49,8 @@ class RobotSample:
 
     seq: int
     time_s: float
-    q: np.ndarray
-    counts: np.ndarray | None
+    q: tuple
+    counts: tuple | None
     buttons: int
     mode: int
     fault_bits: int
@@ -118,6 +119,7 @@ class Cell:
         self.sensor_profile = sensor
         # the sensing frame: raw axes → sensing axes (profile's axis map)
         self._sensing_R_raw = np.asarray(sensor.sensing_R_raw, dtype=float)
+        self._sensing_rows = tuple(tuple(r) for r in self._sensing_R_raw.tolist())
         self._axes_identity = bool(np.allclose(self._sensing_R_raw, np.eye(3)))
 
     # ------------------------------------------------------------------ setup
@@ -162,8 +164,12 @@ class Cell:
                            fb.fault_bits, fb.recv_time)
 
     def answer(self, sample: RobotSample, q_ref, *, hold: bool = False, sensor_ok: bool = True,
-               coherent: bool = True, reset_faults: bool = False) -> None:
+               coherent: bool = True, reset_faults: bool = False, counts=None) -> None:
         """Answer ``sample`` with the joint set-point ``q_ref`` [rad] and the PC status.
+
+        ``counts``: the set-point's encoder counts when the caller has them
+        already (the controller does), for encoder-count protocols; else they
+        are computed from ``q_ref`` with the joint map.
 
         Raises:
             CountRangeError: the set-point does not fit the wire type (the
@@ -177,7 +183,8 @@ class Cell:
                 # applied answer's datagram as the new start position
                 self.robot.restart()
         else:
-            counts = self.joint_map.counts_from_joints_fast(q_ref)
+            if counts is None:
+                counts = self.joint_map.counts_from_joints_fast(q_ref)
             self.robot.send_answer(sample.seq, counts, sensor_ok, self.max_force, coherent,
                                    hold, reset_faults)
 
@@ -221,8 +228,9 @@ class Cell:
         """The newest F/T sample (non-blocking by default), in the SENSING frame.
 
         Returns:
-            ``(wrench (6,), status, ft_seq, recv_time)`` of the newest
-            record, or ``None`` when no new record arrived.
+            ``(wrench, status, ft_seq, recv_time)`` of the newest record
+            (the wrench a tuple of 6 floats [N, N·m]), or ``None`` when no
+            new record arrived.
         """
         if self.sensor is None:
             return None
@@ -231,8 +239,10 @@ class Cell:
             return None
         w = s.wrench
         if not self._axes_identity:
-            R = self._sensing_R_raw
-            w = np.concatenate((R @ w[:3], R @ w[3:]))
+            (a, b, c), (d, e, f), (g, h, i) = self._sensing_rows
+            fx, fy, fz, tx, ty, tz = w
+            w = (a * fx + b * fy + c * fz, d * fx + e * fy + f * fz, g * fx + h * fy + i * fz,
+                 a * tx + b * ty + c * tz, d * tx + e * ty + f * tz, g * tx + h * ty + i * tz)
         return w, s.status, s.ft_seq, s.recv_time
 
     def stats(self) -> dict:

@@ -31,8 +31,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wtp.runtime.controller import quaternion_from_rows
-
 __all__ = ["LoopSummary", "TeachLoop", "percentiles_us"]
 
 
@@ -270,7 +268,8 @@ class TeachLoop:
                 t_encode = time.monotonic()
                 try:
                     answer(s, out.q_ref, hold=out.hold_request or not out.motion_allowed,
-                           sensor_ok=out.sensor_ok, coherent=out.coherent, reset_faults=reset)
+                           sensor_ok=out.sensor_ok, coherent=out.coherent, reset_faults=reset,
+                           counts=out.counts)
                 except Exception:  # noqa: BLE001 - an unencodable set-point: hold instead
                     answer(s, ctl.q_ref if last_sample is None else last_sample.q, hold=True,
                            sensor_ok=False, coherent=False)
@@ -378,51 +377,31 @@ class TeachLoop:
         if order != expected:  # pragma: no cover - guards a format change
             raise RuntimeError(f"session cycle layout changed: {order}")
         self._width = lay["_width"]
-        model = self.ctl.model
-        sMt = np.asarray(self.ctl.tool.sensor_M_tcp, dtype=float)
-        q0 = self.ctl.q_ref if self.ctl.q_ref is not None else (0.0,) * 6
-        bMf = model.fk(q0, "flange")
-        bMs = model.fk(q0, "sensor")
-        sMf = np.linalg.inv(bMs) @ bMf
-        self._sMt, self._sMf = sMt, sMf
-        self._zeros6 = [0.0] * 6
+        from wtp.runtime.controller import CYCLE_VALUES, CYCLE_VALUES_SIZE
+
+        # the controller keeps the record's numbers from "q" on, in its order
+        start = lay["q"]
+        if any(lay[k] - start != v for k, v in CYCLE_VALUES.items()) or \
+                start + CYCLE_VALUES_SIZE != self._width:  # pragma: no cover - format change
+            raise RuntimeError("controller cycle values differ from the session layout")
+        self._values_at = start
+        self._counts_at = lay["counts"]
 
     def _fill(self, rec, s, out, compute_us, turnaround_us) -> None:
-        """The cycle's numbers into the recorder's record, in one assignment."""
+        """The cycle's numbers into the recorder's record (a few slice copies:
+        the controller already holds them in the record's order)."""
         late = turnaround_us - self.deadline_s * 1e6
         if late < 0.0:
             late = 0.0
-        z6 = self._zeros6
-        c = out.contact
-        m = out.motion
-        bMs = out.pose_sensor_in_base
-        bMt = bMs @ self._sMt
-        bMf = bMs @ self._sMf
-        vals = [(s.recv_time - self._t0) * 1e9, compute_us, late, 0.0,
-                1.0 if late > 0.0 else 0.0, 0.0, 0.0]
-        vals += s.counts.tolist() if s.counts is not None else z6
-        vals += s.q
-        vals += out.counts
-        vals += out.q_ref
-        vals += out.raw_wrench
-        if c is not None:
-            vals += c.at_handle_in_base
-            vals += c.in_sensor
-        else:
-            vals += z6
-            vals += z6
-        if m is not None:
-            vals += m.linear_acceleration
-            vals += m.angular_velocity
-            vals += m.angular_acceleration
-        else:
-            vals += z6
-            vals += z6[:3]
-        for M in (bMs, bMt, bMf):
-            rows = M[:3].tolist()
-            vals += (rows[0][3], rows[1][3], rows[2][3])
-            vals += quaternion_from_rows((rows[0][:3], rows[1][:3], rows[2][:3]))
-        rec.buffer[:] = vals
+        buf = rec.buffer
+        buf[0] = (s.recv_time - self._t0) * 1e9
+        buf[1] = compute_us
+        buf[2] = late
+        buf[4] = 1.0 if late > 0.0 else 0.0
+        c = self._counts_at
+        if s.counts is not None:
+            buf[c:c + 6] = s.counts
+        buf[self._values_at:] = self.ctl.cycle_values
 
     def _ui(self, now, n, ui_cycles, ui_t, out, speed) -> None:
         if self.poll_keys is not None:

@@ -13,15 +13,16 @@ Parts (each a key of the JSON object):
   an in-memory queue: ``receive_robot`` (datagram decode, sequence check,
   joint map) → ``receive_wrench`` (RDT decode, axes) → ``Controller.step`` →
   ``Cell.answer`` (joint map, answer encode, an in-memory send) →
-  ``TeachLoop._fill`` (the CycleRecord) → ``SessionWriter.cycle`` (to a real
-  MCAP file whose writer thread runs). Time is taken from the driver's
-  reception stamp to the end of ``SessionWriter.cycle``. The queue paces the
-  datagrams (``--pace-hz``) and sleeps in between, like the wait for the
-  next packet, so the writer thread gets the interpreter in the gaps as in
-  the live loop. Guiding and hold cycles are reported apart, with a
-  per-stage breakdown (medians), the first cycles again without the
-  recorder's thread (its share of the tail), and the same replay through
-  ``TeachLoop.run`` itself as a cross-check of the loop's own ``cycle_us``.
+  ``TeachLoop._fill`` (the CycleRecord) → ``RecorderProcess.cycle`` (to a
+  real MCAP file written by the recorder's process, as in ``wtp teach``).
+  Time is taken from the driver's reception stamp to the end of
+  ``RecorderProcess.cycle``. The queue paces the datagrams (``--pace-hz``)
+  and sleeps in between, like the wait for the next packet. Guiding and hold
+  cycles are reported apart, with a per-stage breakdown (medians), the first
+  cycles again with no recorder and with the session writer's thread in the
+  loop's process (the share of the tail the process recorder removes), and
+  the same replay through ``TeachLoop.run`` itself as a cross-check of the
+  loop's own ``cycle_us``.
   The machine's load is printed at start and end (``os.getloadavg()``):
   on a shared machine compare the stages with each other.
 - ``sim_runs``: ``wtp teach --sim``'s path (the simulator in its own process,
@@ -350,7 +351,7 @@ def _mirror_run(cell, ctrl, writer, n: int, stages: bool):
             out = step(inp)
             t3 = mono()
             answer(s, out.q_ref, hold=out.hold_request or not out.motion_allowed,
-                   sensor_ok=out.sensor_ok, coherent=out.coherent)
+                   sensor_ok=out.sensor_ok, coherent=out.coherent, counts=out.counts)
             t4 = mono()
             fill(rec, s, out, (t4 - s.recv_time) * 1e6, (t4 - s.recv_time) * 1e6)
             t5 = mono()
@@ -375,6 +376,7 @@ STAGES = ("receive_robot", "receive_wrench", "controller_step", "answer_encode_s
 
 def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
                 tmpdir: Path, loop_crosscheck: bool = True) -> dict:
+    from wtp.recorder import RecorderProcess
     from wtp.runtime.loop import TeachLoop
     from wtp.session import SessionWriter
 
@@ -391,10 +393,10 @@ def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
     cell = _replay_cell(robot, sensor, feedback, records, 1.0 / pace_hz if pace_hz else 0.0)
     ctrl = _replay_controller(robot, sensor, tool, zero, q_start)
     path = tmpdir / f"cycle-{robot_name}.mcap"
-    with SessionWriter(path, command="benchmark", rate_hz=robot.link.rate_hz,
-                       overwrite=True) as writer:
+    with RecorderProcess(path, command="benchmark", rate_hz=robot.link.rate_hz,
+                         overwrite=True) as writer:
         compute, states, stage_t = _mirror_run(cell, ctrl, writer, n, stages=True)
-        dropped = writer._dropped
+        dropped = writer.dropped
     same = sum(a == b for a, b in zip(states, states_gen))
     st = np.array(states)
     result["states_match_pregeneration"] = f"{same}/{n}"
@@ -408,20 +410,30 @@ def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
                                         for i, name in enumerate(STAGES)}
         result[label] = entry
     cell.close()
-    # --- the same without the recorder's thread (a ring copy only): how much
-    # of the tail is the writer thread taking the interpreter lock
+    # --- the first cycles again with other recorders: none (a ring copy
+    # only), and the session writer's thread in this process (the GIL share)
     cut = min(n, CROSSCHECK_CYCLES)
-    cell = _replay_cell(robot, sensor, feedback[:cut], records[:cut],
-                        1.0 / pace_hz if pace_hz else 0.0)
-    ctrl = _replay_controller(robot, sensor, tool, zero, q_start)
-    compute, states, _ = _mirror_run(cell, ctrl, _RingOnlyWriter(), cut, stages=False)
-    st = np.array(states)
-    result["without_writer_thread"] = {
-        "cycles": cut, "compute_us_by_state": {s: _stats_us(compute[st == s])
-                                               for s in sorted(set(states))},
-        "note": f"the first {cut} cycles again, SessionWriter replaced by a ring copy "
-                "with no background thread"}
-    cell.close()
+    for key, make in (("without_recorder", lambda p: None),
+                      ("with_thread_writer", lambda p: SessionWriter(
+                          p, command="benchmark", rate_hz=robot.link.rate_hz, overwrite=True))):
+        cell = _replay_cell(robot, sensor, feedback[:cut], records[:cut],
+                            1.0 / pace_hz if pace_hz else 0.0)
+        ctrl = _replay_controller(robot, sensor, tool, zero, q_start)
+        w = make(tmpdir / f"{key}-{robot_name}.mcap")
+        try:
+            compute, states, _ = _mirror_run(cell, ctrl, w or _RingOnlyWriter(), cut,
+                                             stages=False)
+        finally:
+            if w is not None:
+                w.close()
+        st = np.array(states)
+        result[key] = {
+            "cycles": cut, "compute_us_by_state": {s: _stats_us(compute[st == s])
+                                                   for s in sorted(set(states))},
+            "note": f"the first {cut} cycles again, the recorder process replaced by "
+                    + ("a ring copy with no background work" if w is None else
+                       "the session writer's thread in the loop's process")}
+        cell.close()
     # --- cross-check: the same bytes through TeachLoop.run itself
     if loop_crosscheck:
         loop_holder = {}
@@ -432,8 +444,8 @@ def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
                             on_end=lambda: loop_holder["loop"].request_stop("replay end"))
         ctrl = _replay_controller(robot, sensor, tool, zero, q_start)
         path = tmpdir / f"loop-{robot_name}.mcap"
-        with SessionWriter(path, command="benchmark", rate_hz=robot.link.rate_hz,
-                           overwrite=True) as writer:
+        with RecorderProcess(path, command="benchmark", rate_hz=robot.link.rate_hz,
+                             overwrite=True) as writer:
             loop = TeachLoop(cell, ctrl, writer)
             loop_holder["loop"] = loop
             summ = loop.run(None, hold_at_end_s=0.0)

@@ -36,7 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wtp._jit import kernel
-from wtp.errors import UnreachablePose, WtpError
+from wtp.errors import CountRangeError, UnreachablePose, WtpError
+from wtp.model.joints import count_value, counts_from_joints
 from wtp.model.kinematics import matmul44, opw_fk_frame, opw_ik_nearest
 from wtp.runtime import admittance as _adm
 from wtp.runtime import compensation as _comp
@@ -144,6 +145,9 @@ _CI_TCP, _CI_LIMITED, _CI_SPEED, _CI_SIZE = 0, 3, 4, 5
 
 #: :func:`_cycle_candidate` status: the admittance refused the step (bad dt)
 _CAND_BAD_DT = 100
+#: :func:`_cycle_candidate` status base: a count of the candidate does not fit
+#: the wire type (``_CAND_COUNTS + motor``)
+_CAND_COUNTS = 200
 #: what the IK statuses mean (for the unreachable detail)
 _IK_STATUS = {1: "target not finite", 2: "reference not finite", 3: "out of reach",
               4: "arm joints outside their limits", 5: "wrist joints outside their limits"}
@@ -202,15 +206,17 @@ def _cycle_front_opw(opw, q, fMs, sMt, sMf, bMs, bMt, bMf, R, raw, est_state, es
 @kernel
 def _cycle_candidate(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt,
                      bMh, target, work, q_ref, dq_max, handle_to_tcp, handle_arm,
-                     cand, info):
+                     jparams, cand, counts, info):
     """The candidate set-point of a guiding cycle (OPW robots).
 
     Admittance step with the filtered contact wrench, the flange target of
     the new handle reference, the IK nearest ``q_ref``, the joint speed limit
-    (all joints scaled by one factor), and the candidate's TCP position.
+    (all joints scaled by one factor), the candidate's TCP position and its
+    encoder counts.
 
     Returns:
-        0; :data:`_CAND_BAD_DT`; or the IK status (1–5, ``cand`` not written).
+        0; :data:`_CAND_BAD_DT`; the IK status (1–5, ``cand`` not written);
+        or ``_CAND_COUNTS + motor`` (a count out of the wire's range).
     """
     st = admittance_step(adm_state, adm_params,
                          comp_out[_COMP_F:_COMP_F + 6], dt, adm_out)
@@ -252,6 +258,20 @@ def _cycle_candidate(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt
     v = math.sqrt(adm_out[t] ** 2 + adm_out[t + 1] ** 2 + adm_out[t + 2] ** 2)
     w = math.sqrt(adm_out[t + 3] ** 2 + adm_out[t + 4] ** 2 + adm_out[t + 5] ** 2)
     info[_CI_SPEED] = v + handle_arm * w
+    st = counts_from_joints(jparams, cand, counts)
+    if st != 0:
+        return _CAND_COUNTS + st
+    return 0
+
+
+@kernel
+def _commit(cand, counts, q_ref, cv):
+    """The accepted candidate becomes the set-point (kernel array and
+    ``cycle_values``)."""
+    for i in range(6):
+        q_ref[i] = cand[i]
+        cv[_CV_CMD + i] = counts[i]
+        cv[_CV_CMD + 6 + i] = cand[i]
     return 0
 
 
@@ -419,7 +439,9 @@ class Controller:
         self._dq_max_arr = np.array(self._dq_max)
         self._handle_to_tcp_arr = np.array(self._handle_to_tcp)
         self._cand = np.zeros(6)
+        self._cand_counts = np.zeros(6, dtype=np.int64)
         self._cand_info = np.zeros(_CI_SIZE)
+        self._jparams = joint_map.kernel_params
         #: the cycle's numbers in the session record's order (CYCLE_VALUES),
         #: overwritten by each step
         self.cycle_values = np.zeros(CYCLE_VALUES_SIZE)
@@ -436,6 +458,35 @@ class Controller:
         self._bad_q_run = 0  # consecutive non-finite joint measurements
         self._raw_last = (0.0,) * 6
         self.output = ControllerOutputs(max_force=float(tool.limits.max_force))
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from the cache) the cycle's kernels now, on
+        copies of the state: the first guiding cycle must not wait for it
+        (loading alone takes milliseconds, a robot's whole answer budget)."""
+        est, comp, adm = self.estimator, self.compensator, self.admittance
+        c = np.copy
+        q = np.array(self.model.lower + self.model.upper) * 0.5 if self._opw is not None \
+            else None
+        if self._opw is not None:
+            _cycle_front_opw(self._opw, q, self._fMs, self._sMt, self._sMf, c(self._bMs),
+                             c(self._bMt), c(self._bMf), c(self._R), c(self._raw_in),
+                             c(est.kernel_state), est.kernel_params, c(est.kernel_out),
+                             comp.kernel_params, c(comp.kernel_out), self._g_arr,
+                             c(self.cycle_values))
+            _cycle_candidate(self._opw, c(adm.kernel_state), c(adm.kernel_params),
+                             c(comp.kernel_out), self.dt, c(adm.kernel_out), self._hMf,
+                             self._fMt, c(self._bMh), c(self._target), c(self._work), q,
+                             self._dq_max_arr, self._handle_to_tcp_arr, self._handle_arm,
+                             self._jparams, c(self._cand), c(self._cand_counts),
+                             c(self._cand_info))
+            _commit(c(self._cand), c(self._cand_counts), c(self._q_ref_arr),
+                    c(self.cycle_values))
+        else:
+            _cycle_motion(c(self._bMs), self._sMt, self._sMf, c(self._bMt), c(self._bMf),
+                          c(self._R), c(self._raw_in), c(est.kernel_state), est.kernel_params,
+                          c(est.kernel_out), comp.kernel_params, c(comp.kernel_out),
+                          self._g_arr, c(self.cycle_values))
 
     @classmethod
     def from_profiles(cls, robot, tool, zero, sensor=None, rate_hz: float | None = None,
@@ -655,14 +706,20 @@ class Controller:
                                           self._fMt, self._bMh, self._target, self._work,
                                           self._q_ref_arr, self._dq_max_arr,
                                           self._handle_to_tcp_arr, self._handle_arm,
-                                          self._cand, self._cand_info)
+                                          self._jparams, self._cand, self._cand_counts,
+                                          self._cand_info)
                     if st == _CAND_BAD_DT:
                         raise ValueError(f"bad control period {self.dt!r}")
                     adm_out = adm._publish()
+                    if st > _CAND_COUNTS:
+                        motor = st - _CAND_COUNTS
+                        raise CountRangeError(motor, count_value(self._jparams, self._cand,
+                                                                 motor - 1))
                     if st != 0:
                         raise UnreachablePose(f"inverse kinematics: status {st} "
                                               f"({_IK_STATUS.get(st, 'unknown')})")
                     cand = tuple(self._cand.tolist())
+                    counts = tuple(self._cand_counts.tolist())
                     info = self._cand_info.tolist()
                     tcp = (info[0], info[1], info[2])
                     limited = info[_CI_LIMITED] != 0.0
@@ -670,12 +727,12 @@ class Controller:
                 else:
                     adm_out = self.admittance.step(filt, self.dt)
                     cand, limited, tcp = self._candidate(adm_out, q_ref)
+                    counts = tuple(self.joint_map.counts_from_joints_fast(cand))
                     tw = adm_out.twist
                     si.commanded_speed = (
                         math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
                         + self._handle_arm * math.sqrt(tw[3] * tw[3] + tw[4] * tw[4]
                                                        + tw[5] * tw[5]))
-                counts = self.joint_map.counts_from_joints_fast(cand)
             except WtpError:
                 cand = None
                 si.unreachable = True
@@ -706,8 +763,11 @@ class Controller:
         dec = self.safety.step(si)
         if dec.motion_allowed and cand is not None:
             self._q_ref = cand
-            self._counts = tuple(counts)
-            self._set_command(cand, counts)
+            self._counts = counts
+            if self._opw is not None:
+                _commit(self._cand, self._cand_counts, self._q_ref_arr, self.cycle_values)
+            else:
+                self._set_command(cand, counts)
             self._tcp_prev = si.tcp_candidate
             if limited:
                 # the set-point lags the admittance: pull its pose back

@@ -86,7 +86,12 @@ def test_subprocess_serves_robot_and_sensor_then_ends_after_duration(tmp_path):
             assert fb.buttons & Button.DEADMAN                 # the hand holds the dead-man
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
-        assert out == ""                                       # exactly one line in total
+        # then exactly one more line: the endpoints' counters
+        lines = out.splitlines()
+        assert len(lines) == 1, out
+        counters = json.loads(lines[0])
+        assert counters["robot_link"]["cycles"] > 0 and counters["robot_link"]["on_time"] > 0
+        assert counters["sensor"]["records"] >= 50
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -168,9 +173,10 @@ def test_in_process_options_rsi_robot_faults_and_ports(capsys, tmp_path):
     assert result.get("rc") == 0
     assert b"<Rob" in data and b"AIPos" in data
     out = capsys.readouterr().out.splitlines()
-    assert len(out) == 1
+    assert len(out) == 2                             # the endpoints, then the counters
     info = json.loads(out[0])
     assert info["robot"]["protocol"] == "kuka-rsi" and info["robot"]["port"] == source[1]
+    assert json.loads(out[1])["robot_link"]["sent"] >= 1
 
 
 def test_profile_default_ports_are_used_unless_given(capsys):
@@ -181,7 +187,7 @@ def test_profile_default_ports_are_used_unless_given(capsys):
         except OSError:
             pytest.skip("127.0.0.1:49152 is taken on this machine")
     rc = main(["sim", "--duration", "0.2", "--http-port", "0"])
-    info = json.loads(capsys.readouterr().out)
+    info = json.loads(capsys.readouterr().out.splitlines()[0])
     assert rc == 0 and info["sensor"]["port"] == 49152
 
 

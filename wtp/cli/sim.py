@@ -6,8 +6,11 @@ Once both endpoints listen, prints exactly one JSON line on stdout::
      "sensor": {"protocol": "netft-rdt", "host": "127.0.0.1", "port": 49152,
                 "http_port": 8080}}
 
-then runs until ``--duration`` ends (exit 0) or Ctrl-C (exit 130), and closes
-its sockets. Ports default to the profiles' addresses (the robot's
+then runs until ``--duration`` ends (exit 0) or Ctrl-C (exit 130), prints
+a last JSON line with the endpoints' counters (``{"robot_link": {...},
+"sensor": {...}}``: cycles sent, answers on time/late/missing, cycles the
+simulated controller itself started late or skipped, ...), and closes its
+sockets. Ports default to the profiles' addresses (the robot's
 controller port ``link.peer_port``, the sensor's ``link.port`` and
 ``link.http_port``); 0 means any free port.
 """
@@ -139,15 +142,33 @@ def run(args) -> int:
                  f", faults {plan.spec}" if plan.spec else "")
         end = None if args.duration is None else time.monotonic() + args.duration
         parent = os.getppid()
-        while end is None or time.monotonic() < end:
-            if args.exit_with_parent and os.getppid() != parent:
-                log.info("the parent process ended: stopping")
-                break
-            time.sleep(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
-            for endpoint in (world.link, world.netft):
-                if endpoint.error is not None:
-                    raise WtpError(f"simulator endpoint stopped: "
-                                   f"{type(endpoint.error).__name__}: {endpoint.error}")
-        log.info("robot link: %s", world.link.counters.as_dict())
-        log.info("sensor: %s", world.netft.counters.as_dict())
+        try:
+            while end is None or time.monotonic() < end:
+                if args.exit_with_parent and os.getppid() != parent:
+                    log.info("the parent process ended: stopping")
+                    break
+                time.sleep(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
+                for endpoint in (world.link, world.netft):
+                    if endpoint.error is not None:
+                        raise WtpError(f"simulator endpoint stopped: "
+                                       f"{type(endpoint.error).__name__}: {endpoint.error}")
+        finally:   # Ctrl-C included: the owner stops a child simulator that way
+            log.info("robot link: %s", world.link.counters.as_dict())
+            log.info("sensor: %s", world.netft.counters.as_dict())
+            _print_counters(world)
     return 0
+
+
+def _print_counters(world) -> None:
+    """The endpoints' counters as a last JSON line (the owner of a
+    ``--exit-with-parent`` simulator reads it: how many cycles the
+    simulated controller itself started late or skipped)."""
+    import json
+    import sys
+
+    try:
+        sys.stdout.write(json.dumps({"robot_link": world.link.counters.as_dict(),
+                                     "sensor": world.netft.counters.as_dict()}) + "\n")
+        sys.stdout.flush()
+    except (OSError, ValueError):   # the owner is gone
+        pass

@@ -175,6 +175,8 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
             simcell.close()
         else:
             cell.close()
+    if simcell is not None and simcell.sim_counters:
+        summary.links["simulator"] = simcell.sim_counters
     return summary
 
 
@@ -285,6 +287,10 @@ def _prepare(cell, robot, sensor, tool, zero, writer, t0, say):
         raise SafetyFault("gravity_check_failed",
                           f"the weight at the start pose does not match the tool and the "
                           f"kinematics: {detail}; run `wtp check gravity` and `wtp zero`")
+    # the zero and the check above took a while without answers: at 1 kHz a
+    # controller may have latched its lost-link fault meanwhile; clear it
+    # (holding where the robot stands) before the loop starts
+    cell.hold_until_clear(timeout=1.0, q=controller.q_ref)
     dec = controller.arm(gravity_check_ok=True)
     writer.safety(int((time.monotonic() - t0) * 1e9), dec.state.name,
                   dec.reason.value if dec.reason else "")

@@ -282,15 +282,20 @@ class SimCell:
     def __init__(self, world, cell, process=None, tempdir=None):
         self.world, self.cell, self.process = world, cell, process
         self._tempdir = tempdir
+        #: after :meth:`close`: the simulator's own counters
+        #: (``{"robot_link": {...}, "sensor": {...}}``), or ``None``
+        self.sim_counters = None
 
     def close(self) -> None:
         try:
             self.cell.close()
         finally:
             if self.world is not None:
+                self.sim_counters = {"robot_link": self.world.link.counters.as_dict(),
+                                     "sensor": self.world.netft.counters.as_dict()}
                 self.world.close()
             if self.process is not None:
-                _stop_process(self.process)
+                self.sim_counters = _stop_process(self.process)
                 self.process = None
             if self._tempdir is not None:
                 self._tempdir.cleanup()
@@ -450,7 +455,9 @@ def _open_sim_process(robot, sensor, tool, operator, operator_relative, faults, 
     return SimCell(None, cell, process=proc, tempdir=tmp)
 
 
-def _stop_process(proc) -> None:
+def _stop_process(proc) -> dict | None:
+    """Stop a ``wtp sim`` child; returns its last JSON line (its counters)."""
+    import json
     import signal
     import subprocess
 
@@ -461,5 +468,12 @@ def _stop_process(proc) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+    counters = None
     if proc.stdout is not None:
+        try:
+            last = proc.stdout.read().strip().splitlines()
+            counters = json.loads(last[-1]) if last else None
+        except (OSError, ValueError):
+            counters = None
         proc.stdout.close()
+    return counters

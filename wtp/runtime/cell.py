@@ -76,12 +76,16 @@ class Cell:
     def __init__(self, robot, sensor=None, robot_peer=None, sensor_address=None,
                  local_port: int | None = None, http_timeout: float = 1.0):
         from wtp.drivers import open_robot_driver
-        from wtp.model.joints import JointMap
+        from wtp.model.joints import JointMap, joints_from_counts
 
         self.robot_profile = robot
         self.sensor_profile = sensor
         self.protocol = robot.link.protocol
         self.joint_map = JointMap.from_robot(robot)
+        self._jparams = self.joint_map.kernel_params
+        self._q_out = np.zeros(6)
+        self._joints_from_counts = joints_from_counts   # the joint map's kernel
+        joints_from_counts(self._jparams, (0, 0, 0, 0, 0, 0), self._q_out)  # compile now
         self.max_force = 150.0
         link = robot.link
         if robot_peer is not None:
@@ -159,7 +163,9 @@ class Cell:
             q = tuple(math.radians(x) for x in fb.joint_deg.tolist())
             return RobotSample(fb.ipoc, fb.ipoc / 1000.0, q, None, fb.digin, fb.mode,
                                fb.fault_bits, fb.recv_time)
-        q = tuple(self.joint_map.joints_from_counts_fast(fb.counts))
+        q_out = self._q_out
+        self._joints_from_counts(self._jparams, fb.counts, q_out)
+        q = tuple(q_out.tolist())
         return RobotSample(fb.seq, fb.time_s, q, fb.counts, fb.buttons, fb.mode,
                            fb.fault_bits, fb.recv_time)
 

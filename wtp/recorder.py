@@ -366,8 +366,7 @@ def _child_main(conn, shared: str, size: int, cap: int, width: int, path: str,
         conn.close()
     except (OSError, ValueError):
         pass
-    del control, ring
     try:
         mm.close()
-    except BufferError:
+    except BufferError:   # numpy views of the map are still alive: the exit unmaps it
         pass

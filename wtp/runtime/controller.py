@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wtp._jit import kernel
-from wtp.errors import CountRangeError, UnreachablePose, WtpError
-from wtp.model.joints import count_value, counts_from_joints
+from wtp.errors import WtpError
+from wtp.model.joints import counts_from_joints
 from wtp.model.kinematics import matmul44, opw_fk_frame, opw_ik_nearest
 from wtp.runtime import admittance as _adm
 from wtp.runtime import compensation as _comp
@@ -45,12 +45,14 @@ from wtp.runtime import kalman as _kf
 from wtp.runtime.admittance import Admittance, admittance_step
 from wtp.runtime.compensation import Compensator, ContactWrench, compensate
 from wtp.runtime.kalman import MotionEstimate, MotionEstimator, estimator_step
+from wtp.runtime import safety as _saf
 from wtp.runtime.safety import (
     Reason,
-    SafetyInputs,
     SafetyState,
     SafetySupervisor,
     SafetyThresholds,
+    safety_arm,
+    safety_step,
 )
 
 __all__ = ["ControllerInputs", "ControllerOutputs", "Controller", "quaternion_from_rows",
@@ -136,9 +138,29 @@ _EST_AL = _kf.O_ANGULAR_ACCELERATION
 _COMP_HB = _comp.O_AT_HANDLE
 _COMP_S = _comp.O_IN_SENSOR
 _COMP_F = _comp.O_FILTERED
+_COMP_FN = _comp.O_FORCE_NORM
+_COMP_TN = _comp.O_TORQUE_NORM
 _ADM_P = _adm.OUT_POSITION
 _ADM_R = _adm.OUT_ROTATION
 _ADM_T = _adm.OUT_TWIST
+_EST_V = _kf.O_VELOCITY
+_I_DEADMAN, _I_ROBOT_FAULT, _I_ROBOT_MISSED = _saf.I_DEADMAN, _saf.I_ROBOT_FAULT, \
+    _saf.I_ROBOT_MISSED
+_I_SENSOR_STATUS, _I_WRENCH_AGE, _I_RAW = _saf.I_SENSOR_STATUS, _saf.I_WRENCH_AGE, \
+    _saf.I_RAW_WRENCH
+_I_CONTACT, _I_FORCE_NORM, _I_TORQUE_NORM = _saf.I_CONTACT_FORCE, _saf.I_FORCE_NORM, \
+    _saf.I_TORQUE_NORM
+_I_VELOCITY, _I_SPEED, _I_PUSHING = _saf.I_MEASURED_VELOCITY, _saf.I_COMMANDED_SPEED, \
+    _saf.I_PUSHING
+_I_UNREACHABLE = _saf.I_UNREACHABLE
+_I_HAS_Q, _I_HAS_Q0, _I_HAS_P, _I_HAS_P0 = (_saf.I_HAS_JOINT_CANDIDATE,
+                                            _saf.I_HAS_JOINT_PREVIOUS,
+                                            _saf.I_HAS_TCP_CANDIDATE, _saf.I_HAS_TCP_PREVIOUS)
+_I_HAS_M, _I_HAS_M0 = _saf.I_HAS_MANIPULABILITY, _saf.I_HAS_MANIPULABILITY_PREV
+_I_Q, _I_Q0, _I_P, _I_P0 = (_saf.I_JOINT_CANDIDATE, _saf.I_JOINT_PREVIOUS,
+                            _saf.I_TCP_CANDIDATE, _saf.I_TCP_PREVIOUS)
+_I_M, _I_M0 = _saf.I_MANIPULABILITY, _saf.I_MANIPULABILITY_PREVIOUS
+_SO_MOTION, _SO_SENSOR = _saf.O_MOTION_ALLOWED, _saf.O_SENSOR_REASON
 
 # candidate information (Controller._cand_info)
 _CI_TCP, _CI_LIMITED, _CI_SPEED, _CI_SIZE = 0, 3, 4, 5
@@ -148,9 +170,64 @@ _CAND_BAD_DT = 100
 #: :func:`_cycle_candidate` status base: a count of the candidate does not fit
 #: the wire type (``_CAND_COUNTS + motor``)
 _CAND_COUNTS = 200
-#: what the IK statuses mean (for the unreachable detail)
-_IK_STATUS = {1: "target not finite", 2: "reference not finite", 3: "out of reach",
-              4: "arm joints outside their limits", 5: "wrist joints outside their limits"}
+
+
+@kernel
+def _pack_common(inputs, raw, comp_out, est_out, deadman, robot_fault, robot_missed,
+                 sensor_status, wrench_age):
+    """The safety inputs every cycle has (the candidate's are cleared)."""
+    inputs[_I_DEADMAN] = 1.0 if deadman else 0.0
+    inputs[_I_ROBOT_FAULT] = robot_fault
+    inputs[_I_ROBOT_MISSED] = robot_missed
+    inputs[_I_SENSOR_STATUS] = sensor_status
+    inputs[_I_WRENCH_AGE] = wrench_age
+    pushing = 0.0
+    for i in range(6):
+        inputs[_I_RAW + i] = raw[i]
+        if comp_out[_COMP_F + i] != 0.0:
+            pushing = 1.0
+    for i in range(3):
+        inputs[_I_CONTACT + i] = comp_out[_COMP_HB + i]
+        inputs[_I_VELOCITY + i] = est_out[_EST_V + i]
+    inputs[_I_FORCE_NORM] = comp_out[_COMP_FN]
+    inputs[_I_TORQUE_NORM] = comp_out[_COMP_TN]
+    inputs[_I_PUSHING] = pushing
+    inputs[_I_SPEED] = 0.0
+    inputs[_I_UNREACHABLE] = 0.0
+    inputs[_I_HAS_Q] = 0.0
+    inputs[_I_HAS_P] = 0.0
+    inputs[_I_HAS_M] = 0.0
+    return 0
+
+
+@kernel
+def _pack_candidate(inputs, cand, q_ref, tcp, tcp_prev, speed):
+    """The candidate's safety inputs (joints, TCP, the previous ones, the
+    commanded speed); ``tcp_prev[3]`` is 1.0 when ``tcp_prev`` is set."""
+    inputs[_I_HAS_Q] = 1.0
+    inputs[_I_HAS_Q0] = 1.0
+    inputs[_I_HAS_P] = 1.0
+    inputs[_I_HAS_P0] = tcp_prev[3]
+    for i in range(6):
+        inputs[_I_Q + i] = cand[i]
+        inputs[_I_Q0 + i] = q_ref[i]
+    for i in range(3):
+        inputs[_I_P + i] = tcp[i]
+        inputs[_I_P0 + i] = tcp_prev[i]
+    inputs[_I_SPEED] = speed
+    return 0
+
+
+@kernel
+def _pack_unreachable(inputs, adm_out, handle_arm):
+    """No candidate this guiding cycle: ``unreachable``, and the speed the
+    admittance commanded."""
+    t = _ADM_T
+    v = math.sqrt(adm_out[t] ** 2 + adm_out[t + 1] ** 2 + adm_out[t + 2] ** 2)
+    w = math.sqrt(adm_out[t + 3] ** 2 + adm_out[t + 4] ** 2 + adm_out[t + 5] ** 2)
+    inputs[_I_UNREACHABLE] = 1.0
+    inputs[_I_SPEED] = v + handle_arm * w
+    return 0
 
 
 @kernel
@@ -193,20 +270,29 @@ def _cycle_motion(bMs, sMt, sMf, bMt, bMf, R, raw, est_state, est_params, est_ou
 
 
 @kernel
-def _cycle_front_opw(opw, q, fMs, sMt, sMf, bMs, bMt, bMf, R, raw, est_state, est_params,
-                     est_out, comp_params, comp_out, g3, cv):
-    """:func:`_cycle_motion` of the measured joints ``q`` of an OPW robot."""
-    opw_fk_frame(opw, q, fMs, bMs)
+def _cycle_front(opw, q, fMs, sMt, sMf, bMs, bMt, bMf, R, raw, est_state, est_params,
+                 est_out, comp_params, comp_out, g3, cv, inputs, deadman, robot_fault,
+                 robot_missed, sensor_status, wrench_age):
+    """:func:`_cycle_motion` and the common safety inputs of a cycle.
+
+    With OPW parameters ``opw`` (non-empty), the sensor pose comes from the
+    measured joints ``q``; otherwise ``bMs`` holds it already (FK done by the
+    caller)."""
+    if opw.shape[0] > 0:
+        opw_fk_frame(opw, q, fMs, bMs)
     for i in range(6):
         cv[_CV_Q + i] = q[i]
-    return _cycle_motion(bMs, sMt, sMf, bMt, bMf, R, raw, est_state, est_params, est_out,
-                         comp_params, comp_out, g3, cv)
+    st = _cycle_motion(bMs, sMt, sMf, bMt, bMf, R, raw, est_state, est_params, est_out,
+                       comp_params, comp_out, g3, cv)
+    _pack_common(inputs, raw, comp_out, est_out, deadman, robot_fault, robot_missed,
+                 sensor_status, wrench_age)
+    return st
 
 
 @kernel
 def _cycle_candidate(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt,
                      bMh, target, work, q_ref, dq_max, handle_to_tcp, handle_arm,
-                     jparams, cand, counts, info):
+                     jparams, cand, counts, info, inputs, tcp_prev):
     """The candidate set-point of a guiding cycle (OPW robots).
 
     Admittance step with the filtered contact wrench, the flange target of
@@ -214,10 +300,29 @@ def _cycle_candidate(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt
     (all joints scaled by one factor), the candidate's TCP position and its
     encoder counts.
 
+    The safety inputs get the candidate (:func:`_pack_candidate`), or
+    ``unreachable`` when there is none.
+
     Returns:
         0; :data:`_CAND_BAD_DT`; the IK status (1–5, ``cand`` not written);
         or ``_CAND_COUNTS + motor`` (a count out of the wire's range).
     """
+    st = _candidate_kernel(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt,
+                           bMh, target, work, q_ref, dq_max, handle_to_tcp, handle_arm,
+                           jparams, cand, counts, info)
+    if st == 0:
+        _pack_candidate(inputs, cand, q_ref, info[_CI_TCP:_CI_TCP + 3], tcp_prev,
+                        info[_CI_SPEED])
+    else:
+        _pack_unreachable(inputs, adm_out, handle_arm)
+    return st
+
+
+@kernel
+def _candidate_kernel(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt,
+                      bMh, target, work, q_ref, dq_max, handle_to_tcp, handle_arm,
+                      jparams, cand, counts, info):
+    """:func:`_cycle_candidate` without the safety inputs."""
     st = admittance_step(adm_state, adm_params,
                          comp_out[_COMP_F:_COMP_F + 6], dt, adm_out)
     if st != 0:
@@ -265,14 +370,24 @@ def _cycle_candidate(opw, adm_state, adm_params, comp_out, dt, adm_out, hMf, fMt
 
 
 @kernel
-def _commit(cand, counts, q_ref, cv):
-    """The accepted candidate becomes the set-point (kernel array and
-    ``cycle_values``)."""
+def _decide(saf_state, saf_params, inputs, saf_out, cand, counts, q_ref, cv, tcp_prev):
+    """The supervisor's decision; an allowed candidate becomes the set-point
+    (kernel array, ``cycle_values``, the previous TCP position).
+
+    Returns:
+        1 if the candidate was taken, else 0.
+    """
+    safety_step(saf_state, saf_params, inputs, saf_out)
+    if saf_out[_SO_MOTION] == 0.0 or inputs[_I_HAS_Q] == 0.0:
+        return 0
     for i in range(6):
         q_ref[i] = cand[i]
         cv[_CV_CMD + i] = counts[i]
         cv[_CV_CMD + 6 + i] = cand[i]
-    return 0
+    for i in range(3):
+        tcp_prev[i] = inputs[_I_P + i]
+    tcp_prev[3] = 1.0
+    return 1
 
 
 @dataclass(slots=True)
@@ -423,6 +538,7 @@ class Controller:
         # arrays of the cycle's kernels (allocated once; see CYCLE_VALUES)
         opw = getattr(robot_model, "opw", None)
         self._opw = None if opw is None else opw.kernel_params
+        self._opw_arg = np.zeros(0) if opw is None else opw.kernel_params
         fMs = np.ascontiguousarray(robot_model.flange_M("sensor"), dtype=float)
         self._fMs = fMs
         self._sMt = np.ascontiguousarray(sMt)
@@ -442,6 +558,7 @@ class Controller:
         self._cand_counts = np.zeros(6, dtype=np.int64)
         self._cand_info = np.zeros(_CI_SIZE)
         self._jparams = joint_map.kernel_params
+        self._tcp_prev_arr = np.zeros(4)      # x, y, z, set (1.0)
         #: the cycle's numbers in the session record's order (CYCLE_VALUES),
         #: overwritten by each step
         self.cycle_values = np.zeros(CYCLE_VALUES_SIZE)
@@ -449,11 +566,9 @@ class Controller:
         self._manip_every = int(manipulability_every)
         self._manip_count = 0
         self._manip_last = None
-        self._si = SafetyInputs()
         self._q_ref = None
         self._counts = None
         self._adm_synced = True
-        self._tcp_prev = None
         self._q_meas_last = None
         self._bad_q_run = 0  # consecutive non-finite joint measurements
         self._raw_last = (0.0,) * 6
@@ -464,29 +579,28 @@ class Controller:
         """Compile (or load from the cache) the cycle's kernels now, on
         copies of the state: the first guiding cycle must not wait for it
         (loading alone takes milliseconds, a robot's whole answer budget)."""
-        est, comp, adm = self.estimator, self.compensator, self.admittance
+        est, comp, adm, saf = self.estimator, self.compensator, self.admittance, self.safety
         c = np.copy
-        q = np.array(self.model.lower + self.model.upper) * 0.5 if self._opw is not None \
-            else None
+        q = np.array(self.model.lower + self.model.upper) * 0.5
+        _cycle_front(self._opw_arg, q, self._fMs, self._sMt, self._sMf, c(self._bMs),
+                     c(self._bMt), c(self._bMf), c(self._R), c(self._raw_in),
+                     c(est.kernel_state), est.kernel_params, c(est.kernel_out),
+                     comp.kernel_params, c(comp.kernel_out), self._g_arr,
+                     c(self.cycle_values), c(saf.kernel_inputs), True, 0, 0, 0, 0.0)
         if self._opw is not None:
-            _cycle_front_opw(self._opw, q, self._fMs, self._sMt, self._sMf, c(self._bMs),
-                             c(self._bMt), c(self._bMf), c(self._R), c(self._raw_in),
-                             c(est.kernel_state), est.kernel_params, c(est.kernel_out),
-                             comp.kernel_params, c(comp.kernel_out), self._g_arr,
-                             c(self.cycle_values))
             _cycle_candidate(self._opw, c(adm.kernel_state), c(adm.kernel_params),
                              c(comp.kernel_out), self.dt, c(adm.kernel_out), self._hMf,
                              self._fMt, c(self._bMh), c(self._target), c(self._work), q,
                              self._dq_max_arr, self._handle_to_tcp_arr, self._handle_arm,
                              self._jparams, c(self._cand), c(self._cand_counts),
-                             c(self._cand_info))
-            _commit(c(self._cand), c(self._cand_counts), c(self._q_ref_arr),
-                    c(self.cycle_values))
+                             c(self._cand_info), c(saf.kernel_inputs), c(self._tcp_prev_arr))
         else:
-            _cycle_motion(c(self._bMs), self._sMt, self._sMf, c(self._bMt), c(self._bMf),
-                          c(self._R), c(self._raw_in), c(est.kernel_state), est.kernel_params,
-                          c(est.kernel_out), comp.kernel_params, c(comp.kernel_out),
-                          self._g_arr, c(self.cycle_values))
+            _pack_candidate(c(saf.kernel_inputs), q, q, q[:3].copy(), c(self._tcp_prev_arr),
+                            0.0)
+            _pack_unreachable(c(saf.kernel_inputs), c(adm.kernel_out), self._handle_arm)
+        _decide(c(saf.kernel_state), saf.kernel_params, c(saf.kernel_inputs),
+                c(saf.kernel_out), c(self._cand), c(self._cand_counts), c(self._q_ref_arr),
+                c(self.cycle_values), c(self._tcp_prev_arr))
 
     @classmethod
     def from_profiles(cls, robot, tool, zero, sensor=None, rate_hz: float | None = None,
@@ -554,7 +668,8 @@ class Controller:
         self._counts = tuple(self.joint_map.counts_from_joints_fast(q))
         bMs = self.model.fk(q, "sensor")
         self.estimator.reset(bMs[:3, 3], quaternion_from_rows(bMs[:3, :3].tolist()))
-        self._tcp_prev = tuple(self.model.fk(q, "tcp")[:3, 3].tolist())
+        self._tcp_prev_arr[:3] = self.model.fk(q, "tcp")[:3, 3]
+        self._tcp_prev_arr[3] = 1.0
         self._resync_admittance()
         out = self.output
         out.q_ref = q
@@ -581,9 +696,11 @@ class Controller:
 
     def arm(self, gravity_check_ok: bool, profiles_valid: bool = True):
         """Arm the supervisor (refused without a zero state); returns its output."""
-        return self.safety.arm(zeroed=self.zero is not None,
-                               gravity_check_ok=gravity_check_ok,
-                               profiles_valid=profiles_valid, inputs=self._si)
+        saf = self.safety   # with the inputs of the last step: a present fault refuses
+        safety_arm(saf.kernel_state, saf.kernel_params, saf.kernel_inputs, True,
+                   self.zero is not None, bool(gravity_check_ok), bool(profiles_valid),
+                   saf.kernel_out)
+        return saf._publish()
 
     def reset_fault(self):
         """FAULT → ARMED: restart the estimator at the measured pose and the
@@ -647,7 +764,6 @@ class Controller:
         self._q_meas_last = q_meas
         if self._q_ref is None:
             self.start(q_meas)
-        si = self._si
         raw = inp.raw_wrench
         if type(raw) is np.ndarray:
             raw = raw.tolist()
@@ -656,124 +772,67 @@ class Controller:
             raw = self._raw_last
             status = status or _BAD_WRENCH_STATUS
         self._raw_last = raw
-        # 1-3: pose, motion, contact wrench (one kernel call)
+        # 1-3: pose, motion, contact wrench, the common safety inputs
         self._raw_in[:] = raw
-        est, comp = self.estimator, self.compensator
-        if self._opw is not None:
-            self._q_in[:] = q_meas
-            _cycle_front_opw(self._opw, self._q_in, self._fMs, self._sMt, self._sMf, self._bMs,
-                             self._bMt, self._bMf, self._R, self._raw_in, est.kernel_state,
-                             est.kernel_params, est.kernel_out, comp.kernel_params,
-                             comp.kernel_out, self._g_arr, self.cycle_values)
-        else:
+        self._q_in[:] = q_meas
+        est, comp, adm, saf = self.estimator, self.compensator, self.admittance, self.safety
+        inputs = saf.kernel_inputs
+        if self._opw is None:
             self._bMs[:] = self.model.fk(q_meas, "sensor")
-            self.cycle_values[_CV_Q:_CV_Q + 6] = q_meas
-            _cycle_motion(self._bMs, self._sMt, self._sMf, self._bMt, self._bMf, self._R,
-                          self._raw_in, est.kernel_state, est.kernel_params, est.kernel_out,
-                          comp.kernel_params, comp.kernel_out, self._g_arr, self.cycle_values)
+        _cycle_front(self._opw_arg, self._q_in, self._fMs, self._sMt, self._sMf, self._bMs,
+                     self._bMt, self._bMf, self._R, self._raw_in, est.kernel_state,
+                     est.kernel_params, est.kernel_out, comp.kernel_params, comp.kernel_out,
+                     self._g_arr, self.cycle_values, inputs, inp.deadman, inp.robot_fault,
+                     missed, status, inp.wrench_age)
         motion = est._publish()
         contact = comp._publish()
-        # safety inputs common to every state
-        si.deadman = inp.deadman
-        si.robot_fault = inp.robot_fault
-        si.robot_missed = missed
-        si.sensor_status = status
-        si.wrench_age = inp.wrench_age
-        si.raw_wrench = raw
-        hb = contact.at_handle_in_base
-        si.contact_force = (hb[0], hb[1], hb[2])
-        si.force_norm = contact.force_norm
-        si.torque_norm = contact.torque_norm
-        si.measured_velocity = motion.velocity_in_base
-        filt = contact.filtered
-        si.pushing = any(filt)
-        si.unreachable = False
-        si.joint_candidate = None
-        si.tcp_candidate = None
-        si.manipulability = None
-        q_ref = self._q_ref
-        cand = counts = None
+        cand = None
         limited = False
-        adm_out = None
+        guiding = saf.output.state is _GUIDING
         # 4: candidate set-point, only while guiding
-        if self.safety.output.state is _GUIDING:
+        if guiding:
             self._adm_synced = False
-            try:
-                if self._opw is not None:
-                    adm = self.admittance
-                    st = _cycle_candidate(self._opw, adm.kernel_state, adm.kernel_params,
-                                          comp.kernel_out, self.dt, adm.kernel_out, self._hMf,
-                                          self._fMt, self._bMh, self._target, self._work,
-                                          self._q_ref_arr, self._dq_max_arr,
-                                          self._handle_to_tcp_arr, self._handle_arm,
-                                          self._jparams, self._cand, self._cand_counts,
-                                          self._cand_info)
-                    if st == _CAND_BAD_DT:
-                        raise ValueError(f"bad control period {self.dt!r}")
-                    adm_out = adm._publish()
-                    if st > _CAND_COUNTS:
-                        motor = st - _CAND_COUNTS
-                        raise CountRangeError(motor, count_value(self._jparams, self._cand,
-                                                                 motor - 1))
-                    if st != 0:
-                        raise UnreachablePose(f"inverse kinematics: status {st} "
-                                              f"({_IK_STATUS.get(st, 'unknown')})")
-                    cand = tuple(self._cand.tolist())
-                    counts = tuple(self._cand_counts.tolist())
-                    info = self._cand_info.tolist()
-                    tcp = (info[0], info[1], info[2])
-                    limited = info[_CI_LIMITED] != 0.0
-                    si.commanded_speed = info[_CI_SPEED]
-                else:
-                    adm_out = self.admittance.step(filt, self.dt)
-                    cand, limited, tcp = self._candidate(adm_out, q_ref)
-                    counts = tuple(self.joint_map.counts_from_joints_fast(cand))
-                    tw = adm_out.twist
-                    si.commanded_speed = (
-                        math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
-                        + self._handle_arm * math.sqrt(tw[3] * tw[3] + tw[4] * tw[4]
-                                                       + tw[5] * tw[5]))
-            except WtpError:
-                cand = None
-                si.unreachable = True
-                if adm_out is None:
-                    adm_out = self.admittance.output
-                tw = adm_out.twist
-                si.commanded_speed = (
-                    math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
-                    + self._handle_arm * math.sqrt(tw[3] * tw[3] + tw[4] * tw[4]
-                                                   + tw[5] * tw[5]))
-            if cand is not None:
-                si.joint_candidate = cand
-                si.joint_previous = q_ref
-                si.tcp_candidate = tcp
-                si.tcp_previous = self._tcp_prev
-                if self._manip is not None:
-                    self._manip_count += 1
-                    if self._manip_count >= self._manip_every:
-                        self._manip_count = 0
-                        m = float(self._manip(cand))
-                        si.manipulability = m
-                        si.manipulability_previous = self._manip_last
-                        self._manip_last = m
-                        out.manipulability = m
-        else:
-            si.commanded_speed = 0.0
-        # 5: decide
-        dec = self.safety.step(si)
-        if dec.motion_allowed and cand is not None:
-            self._q_ref = cand
-            self._counts = counts
             if self._opw is not None:
-                _commit(self._cand, self._cand_counts, self._q_ref_arr, self.cycle_values)
+                st = _cycle_candidate(self._opw, adm.kernel_state, adm.kernel_params,
+                                      comp.kernel_out, self.dt, adm.kernel_out, self._hMf,
+                                      self._fMt, self._bMh, self._target, self._work,
+                                      self._q_ref_arr, self._dq_max_arr,
+                                      self._handle_to_tcp_arr, self._handle_arm,
+                                      self._jparams, self._cand, self._cand_counts,
+                                      self._cand_info, inputs, self._tcp_prev_arr)
+                if st == _CAND_BAD_DT:
+                    raise ValueError(f"bad control period {self.dt!r}")
+                if st == 0:
+                    cand = self._cand
+                    limited = self._cand_info[_CI_LIMITED] != 0.0
             else:
-                self._set_command(cand, counts)
-            self._tcp_prev = si.tcp_candidate
+                cand, limited = self._candidate_general(contact.filtered, inputs)
+            if cand is not None and self._manip is not None:
+                self._manip_count += 1
+                if self._manip_count >= self._manip_every:
+                    self._manip_count = 0
+                    m = float(self._manip(cand))
+                    inputs[_I_HAS_M] = 1.0
+                    inputs[_I_M] = m
+                    if self._manip_last is not None:
+                        inputs[_I_HAS_M0] = 1.0
+                        inputs[_I_M0] = self._manip_last
+                    self._manip_last = m
+                    out.manipulability = m
+        # 5: decide (and take the candidate if allowed)
+        if _decide(saf.kernel_state, saf.kernel_params, inputs, saf.kernel_out, self._cand,
+                   self._cand_counts, self._q_ref_arr, self.cycle_values, self._tcp_prev_arr):
+            self._q_ref = tuple(self._cand.tolist())
+            self._counts = tuple(self._cand_counts.tolist())
             if limited:
                 # the set-point lags the admittance: pull its pose back
-                self.admittance.reset(self.model.fk(cand, "handle"), velocity=adm_out.twist)
+                adm.reset(self.model.fk(self._q_ref, "handle"),
+                          velocity=adm.kernel_out[_ADM_T:_ADM_T + 6].copy())
+            elif guiding:
+                adm._publish()
         elif not self._adm_synced:
             self._resync_admittance()
+        dec = saf._publish()
         # outputs
         out.q_ref = self._q_ref
         out.counts = self._counts
@@ -782,18 +841,39 @@ class Controller:
         out.motion_allowed = dec.motion_allowed
         out.hold_request = dec.hold_request
         out.coherent = dec.coherent
-        out.sensor_ok = self.safety.sensor_reason(si) is _NONE
+        out.sensor_ok = saf.kernel_out[_SO_SENSOR] == 0.0
         out.raw_wrench = raw
         out.contact = contact
         out.motion = motion
         out.pose_sensor_in_base = self._bMs
-        a = self.admittance.output
+        a = adm.output
         out.handle_ref_position = a.position
         out.handle_ref_rotation = a.rotation
         out.handle_twist = a.twist
-        out.admittance_saturated = adm_out is not None and adm_out.saturated
+        out.admittance_saturated = guiding and a.saturated
         out.joint_speed_limited = limited
         return out
+
+    def _candidate_general(self, filtered, inputs):
+        """Candidate of a robot without a closed-form IK (pinocchio's), into
+        ``self._cand``/``_cand_counts`` and the safety inputs; ``(None,
+        False)`` when there is none."""
+        adm = self.admittance
+        adm_out = adm.step(filtered, self.dt)
+        try:
+            cand, limited, tcp = self._candidate(adm_out, self._q_ref)
+            counts = self.joint_map.counts_from_joints_fast(cand)
+        except WtpError:
+            _pack_unreachable(inputs, adm.kernel_out, self._handle_arm)
+            return None, False
+        self._cand[:] = cand
+        self._cand_counts[:] = counts
+        tw = adm_out.twist
+        speed = (math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+                 + self._handle_arm * math.sqrt(tw[3] * tw[3] + tw[4] * tw[4] + tw[5] * tw[5]))
+        _pack_candidate(inputs, self._cand, self._q_ref_arr, np.array(tcp), self._tcp_prev_arr,
+                        speed)
+        return self._cand, limited
 
     def _candidate(self, adm_out, q_ref):
         """IK of the admittance reference, joint speed limit, TCP position

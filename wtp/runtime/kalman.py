@@ -85,7 +85,7 @@ Arrays (float64, 1-D, C-contiguous), owned by :class:`MotionEstimator` as
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -180,7 +180,6 @@ class TeachLoop:
         """
         from wtp.drivers.base import Button
         from wtp.runtime.controller import ControllerInputs
-        from wtp.runtime.safety import SafetyState
 
         cell, ctl, writer = self.cell, self.ctl, self.writer
         self._t0 = time.monotonic() if t0_monotonic is None else t0_monotonic

@@ -8,10 +8,15 @@ is dominated by the interpreter, not by the arithmetic.
 
 Every kernel is decorated with :func:`kernel`:
 
-- ``cache=True``: the machine code is written next to the module
-  (``__pycache__``) on the first call and loaded from there afterwards, so
-  only the first run on a machine pays the compilation (seconds); a
-  read-only installation compiles again in each process instead.
+- ``cache=True``: the machine code is written to a cache directory on the
+  first call and loaded from there afterwards, so only the first run on a
+  machine pays the compilation (seconds). The directory is named by a hash
+  of the sources of every wtp module that defines kernels (and numba's
+  version): numba checks only the timestamp of the file that defines a
+  cached function, so a fused kernel that calls kernels of other modules
+  would otherwise keep running their old code after they change. It is
+  ``$WTP_KERNEL_CACHE`` if set, else ``~/.cache/wtp/kernels/<hash>`` (or the
+  temporary directory when that is not writable); the few newest are kept.
 - ``nogil=True``: a kernel releases the interpreter lock, so the recorder's
   thread cannot delay it.
 - ``error_model="numpy"``: division by zero gives ``inf``/``nan`` as in
@@ -28,9 +33,70 @@ kernels from one fused kernel.
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
 import numba
 
-__all__ = ["kernel"]
+__all__ = ["kernel", "cache_dir"]
+
+#: cache directories of other source versions kept besides the current one
+_KEEP_OTHER = 3
+
+
+def _sources_hash() -> str:
+    """Hash of the sources of the package's kernel-defining modules."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256(numba.__version__.encode())
+    for path in sorted(root.rglob("*.py")):
+        try:
+            data = path.read_bytes()
+        except OSError:
+            continue
+        if path.name == "_jit.py" or b"wtp._jit import kernel" in data:
+            h.update(str(path.relative_to(root)).encode() + b"\0" + data)
+    return h.hexdigest()[:16]
+
+
+def _writable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = d / ".probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def _choose_cache_dir() -> Path:
+    name = _sources_hash()
+    given = os.environ.get("WTP_KERNEL_CACHE")
+    if given:
+        return Path(given)
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wtp" / "kernels"
+    if not _writable(base / name):
+        base = Path(tempfile.gettempdir()) / f"wtp-kernels-{os.getuid()}"
+    d = base / name
+    if _writable(d):
+        # drop the caches of old source versions (best effort)
+        others = sorted((p for p in base.iterdir() if p.is_dir() and p.name != name),
+                        key=lambda p: p.stat().st_mtime, reverse=True)
+        for old in others[_KEEP_OTHER:]:
+            shutil.rmtree(old, ignore_errors=True)
+        os.utime(d)
+    return d
+
+
+def cache_dir() -> Path:
+    """Where the compiled kernels of this source version are cached."""
+    return Path(numba.config.CACHE_DIR)
+
+
+numba.config.CACHE_DIR = str(_choose_cache_dir())
 
 
 def kernel(fn=None, **options):

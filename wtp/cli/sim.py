@@ -135,6 +135,15 @@ def run(args) -> int:
                        f"(robot {robot_port}, sensor {sensor_port}, http {http_port}): {exc}; "
                        "choose other ports with --robot-port/--sensor-port/--http-port "
                        "(0 = any free port)") from exc
+    # the robot link and the sensor each run a clock thread in this process:
+    # a thread that wakes for its tick must not wait long for the other's
+    # hold on the interpreter lock (the default switch interval is 5 ms)
+    sys.setswitchinterval(1e-4)
+    # everything built so far stays: keep it out of the collector's scans, so
+    # that a collection in the clock threads takes microseconds, not a cycle
+    import gc
+
+    gc.freeze()
     with world:
         sys.stdout.write(json.dumps(world.addresses) + "\n")
         sys.stdout.flush()

@@ -408,6 +408,6 @@ class SimRobotLink:
                 if remaining > spin:
                     time.sleep(remaining - spin)
                 while time.monotonic() < next_start:
-                    pass
+                    time.sleep(0)   # spin without holding the GIL: the other endpoint's thread runs
         except BaseException as exc:  # noqa: BLE001 - kept for the owner to inspect
             self.error = exc

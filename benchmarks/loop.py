@@ -471,7 +471,8 @@ def _operator_csv(path: Path, duration_s: float) -> Path:
     return path
 
 
-def bench_sim_run(robot_name: str, rate_hz: float, duration_s: float, tmpdir: Path) -> dict:
+def bench_sim_run(robot_name: str, rate_hz: float, duration_s: float, tmpdir: Path,
+                  realtime: bool = False) -> dict:
     from wtp.cli.teach import teach_session
 
     robot, sensor, tool = _profiles(robot_name, rate_hz=rate_hz)
@@ -480,7 +481,7 @@ def bench_sim_run(robot_name: str, rate_hz: float, duration_s: float, tmpdir: Pa
     load_before = os.getloadavg()
     summ = teach_session(robot, sensor, tool, None, out, sim=True, operator=str(op),
                          operator_relative=True, duration=duration_s, overwrite=True,
-                         keys=False, status=False)
+                         keys=False, status=False, realtime=realtime)
     d = summ.to_dict()
     return {"robot": robot_name, "protocol": robot.link.protocol, "rate_hz_set": rate_hz,
             "duration_s": round(d["duration_s"], 2), "cycles": d["cycles"],
@@ -491,6 +492,7 @@ def bench_sim_run(robot_name: str, rate_hz: float, duration_s: float, tmpdir: Pa
             "rate_hz_without_hold_at_end": round(d["cycles"] / max(d["duration_s"] - 0.25,
                                                                    1e-9), 2),
             "final_state": d["final_state"], "faults": d["faults"][:5],
+            "realtime": d["realtime"],
             "max_tcp_speed": round(d["max_tcp_speed"], 3), "links": d["links"],
             "loadavg_before": [round(x, 2) for x in load_before],
             "loadavg_after": [round(x, 2) for x in os.getloadavg()]}
@@ -660,6 +662,9 @@ def main(argv=None) -> int:
     p.add_argument("--pace-hz", type=float, default=2000.0,
                    help="replay rate of the datagrams in the per-cycle part (0: flat out)")
     p.add_argument("--sim-seconds", type=float, default=None)
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO and locked memory for the loop when permitted (the "
+                        "per-cycle replay's thread, and wtp teach --realtime in the sim runs)")
     args = p.parse_args(argv)
     parts = set(args.parts.split(","))
     n = args.cycles or (5000 if args.quick else 100_000)
@@ -672,9 +677,19 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="wtp-bench-loop-") as tmp:
         tmpdir = Path(tmp)
         if "cycle" in parts:
-            report["cycle"] = [bench_cycle(r, n, n, args.pace_hz, tmpdir) for r in ROBOTS]
+            from wtp.runtime.loop import enter_realtime, leave_realtime
+
+            rt = enter_realtime() if args.realtime else None
+            try:
+                report["cycle"] = [bench_cycle(r, n, n, args.pace_hz, tmpdir) for r in ROBOTS]
+            finally:
+                if rt is not None:
+                    leave_realtime(rt)
+                    report["cycle_realtime"] = {k: v for k, v in rt.items()
+                                                if not k.startswith("_")}
         if "sim" in parts:
-            report["sim_runs"] = [bench_sim_run("ga2000-example", rate, sim_s, tmpdir)
+            report["sim_runs"] = [bench_sim_run("ga2000-example", rate, sim_s, tmpdir,
+                                                realtime=args.realtime)
                                   for rate in (1000.0, 250.0)]
         if "compensation" in parts:
             report["compensation"] = [bench_compensation(r) for r in (250.0, 1000.0)]

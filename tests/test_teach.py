@@ -230,3 +230,30 @@ def test_c_clears_a_latched_fault_once_its_cause_is_gone(tmp_path, push_script):
     assert ("ARMED", "") in states[i + 1:], states
     assert summary.final_state == "ARMED"
     assert any(e.kind == "note" and "reset" in e.data for e in s.events)
+
+
+def test_realtime_is_applied_when_permitted_and_undone_after(capsys, tmp_path):
+    before = os.sched_getscheduler(0)
+    summary, _ = teach(capsys, tmp_path, "--duration", "1.5", "--realtime")
+    rt = summary["realtime"]
+    if os.geteuid() == 0:
+        assert rt["sched_fifo"] and rt["priority"] == 80 and rt["memory_locked"], rt
+    else:
+        assert rt["notes"], rt
+    assert summary["cycles"] > 100
+    assert os.sched_getscheduler(0) == before      # the caller's thread is back
+
+
+def test_realtime_not_permitted_runs_normally(monkeypatch):
+    from wtp.runtime import loop
+
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(loop, "_libc", lambda: type("C", (), {"mlockall": lambda *_: -1})())
+    info = loop.enter_realtime()
+    assert not info["sched_fifo"] and not info["memory_locked"]
+    assert any("SCHED_FIFO not applied" in n for n in info["notes"])
+    assert any("memory not locked" in n for n in info["notes"])
+    loop.leave_realtime(info)    # nothing to undo: no error

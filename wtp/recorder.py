@@ -279,6 +279,10 @@ class RecorderProcess(SessionWriter):
 def _child_entry() -> None:
     """Entry point of the recorder process (``argv[1]``: the socket's fd)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # the owner decides when to stop
+    try:
+        os.nice(5)       # the disk side yields the CPU to the control loop
+    except OSError:
+        pass
     conn = Connection(int(sys.argv[1]))
     try:
         setup = conn.recv()

@@ -47,6 +47,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="SESSION.mcap", help="recording to write")
     p.add_argument("--force", action="store_true", help="overwrite --out")
     p.add_argument("--no-keys", action="store_true", help="do not read keys from the terminal")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the control loop with real-time scheduling (SCHED_FIFO, "
+                        "priority 80) and locked memory when permitted (root, CAP_SYS_NICE "
+                        "and CAP_IPC_LOCK, or rtprio/memlock limits); otherwise the "
+                        "session runs normally and says what was not applied")
     p.add_argument("--json", action="store_true",
                    help="print a summary object on stdout at the end")
     p.set_defaults(run=run)
@@ -85,7 +90,7 @@ def run(args) -> int:
                             operator=args.operator, operator_relative=args.operator_relative,
                             faults=args.faults, duration=args.duration, overwrite=args.force,
                             keys=not args.no_keys, say=lambda m: _say(args, m),
-                            status=not args.quiet)
+                            status=not args.quiet, realtime=args.realtime)
     if args.json:
         print(json.dumps(summary.to_dict()))
     else:
@@ -99,7 +104,8 @@ def run(args) -> int:
 def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
                   operator_relative: bool = False, faults: str = "", duration=None,
                   overwrite: bool = False, keys: bool = True, say=None, status: bool = True,
-                  seed: int = 0, sensor_age_s: float = 0.0, sim_tool=None):
+                  seed: int = 0, sensor_age_s: float = 0.0, sim_tool=None,
+                  realtime: bool = False):
     """Run a whole teaching session and return its :class:`LoopSummary`.
 
     Args:
@@ -111,15 +117,24 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
             (default: ``tool``, the PC's profile of it).
         keys: read keys from the terminal (True), not at all (False), or a
             ``callable() -> str`` returning the keys typed since its last call.
+        realtime: real-time scheduling of the loop when permitted
+            (:meth:`~wtp.runtime.loop.TeachLoop.run`).
     """
     import time
 
     from wtp.recorder import RecorderProcess
     from wtp.runtime.cell import Cell, open_sim_cell
 
+    from wtp.runtime.loop import enter_realtime, leave_realtime
+
     say = say or (lambda m: None)
     rate = float(robot.link.rate_hz)
     simcell = None
+    # before any link runs: locking the memory takes tens of milliseconds,
+    # longer than a 1 kHz controller waits for an answer
+    rt = enter_realtime() if realtime else None
+    if rt is not None and rt["notes"]:
+        say("real-time scheduling: " + "; ".join(rt["notes"]))
     if sim:
         say(f"starting the simulator ({robot.name}, {sensor.name}, {tool.name}"
             + (f", operator {operator}" if operator else ", no operator")
@@ -175,8 +190,12 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
             simcell.close()
         else:
             cell.close()
+        if rt is not None:
+            leave_realtime(rt)
     if simcell is not None and simcell.sim_counters:
         summary.links["simulator"] = simcell.sim_counters
+    if rt is not None:
+        summary.realtime = {k: v for k, v in rt.items() if not k.startswith("_")}
     return summary
 
 

@@ -31,7 +31,72 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LoopSummary", "TeachLoop", "percentiles_us"]
+__all__ = ["LoopSummary", "TeachLoop", "percentiles_us", "enter_realtime", "leave_realtime"]
+
+#: SCHED_FIFO priority of the control loop with ``realtime`` (1..99; above
+#: the kernel's threaded interrupt handlers' default 50)
+REALTIME_PRIORITY = 80
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def _libc():
+    import ctypes
+    import ctypes.util
+
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+
+def enter_realtime(priority: int = REALTIME_PRIORITY, lock_memory: bool = True) -> dict:
+    """Run the calling thread with SCHED_FIFO and lock the process's memory,
+    as far as permitted (root, CAP_SYS_NICE/CAP_IPC_LOCK, or RLIMIT_RTPRIO /
+    RLIMIT_MEMLOCK large enough).
+
+    The loop blocks on the socket between cycles, so a real-time priority
+    does not starve the machine; it makes the wake-up on a packet preempt
+    everything else (the recorder, the simulator, other users), and locked
+    memory keeps page faults out of the cycle.
+
+    Returns:
+        ``{"sched_fifo": bool, "priority": int, "memory_locked": bool,
+        "notes": [why something was not applied]}``; the previous policy
+        under ``"_previous"`` for :func:`leave_realtime`.
+    """
+    import ctypes
+    import os
+
+    info = {"sched_fifo": False, "priority": 0, "memory_locked": False, "notes": []}
+    try:
+        info["_previous"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        info["sched_fifo"], info["priority"] = True, int(priority)
+    except (AttributeError, OSError) as exc:
+        info["notes"].append(f"SCHED_FIFO not applied: {exc}")
+    if lock_memory:
+        try:
+            if _libc().mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                err = ctypes.get_errno()
+                raise OSError(err, os.strerror(err))
+            info["memory_locked"] = True
+        except OSError as exc:
+            info["notes"].append(f"memory not locked: {exc}")
+    return info
+
+
+def leave_realtime(info: dict) -> None:
+    """Undo :func:`enter_realtime` (previous policy, memory unlocked)."""
+    import os
+
+    if info.get("sched_fifo") and "_previous" in info:
+        policy, prio = info["_previous"]
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(prio))
+        except OSError:
+            pass
+    if info.get("memory_locked"):
+        try:
+            _libc().munlockall()
+        except OSError:
+            pass
 
 
 def percentiles_us(values_s) -> dict:
@@ -68,6 +133,8 @@ class LoopSummary:
         links: driver counters.
         out: the recording's path (or None).
         stopped_by: "duration", "key", "interrupt", "signal" or "robot".
+        realtime: what ``realtime`` applied (:func:`enter_realtime`), or
+            ``None`` without it.
     """
 
     cycles: int = 0
@@ -87,6 +154,7 @@ class LoopSummary:
     out: str | None = None
     stopped_by: str = ""
     zero: dict | None = None
+    realtime: dict | None = None
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -167,13 +235,19 @@ class TeachLoop:
 
     # ------------------------------------------------------------ run
     def run(self, duration_s: float | None = None, *, hold_at_end_s: float = 0.25,
-            t0_monotonic: float | None = None) -> LoopSummary:
+            t0_monotonic: float | None = None, realtime: bool = False) -> LoopSummary:
         """Run until the duration ends or a stop is requested.
 
         Args:
             duration_s: session length [s] (None: until stopped).
             hold_at_end_s: answer with hold requests this long at the end.
             t0_monotonic: the session clock's origin (the recorder's).
+            realtime: run the loop's thread with SCHED_FIFO and locked
+                memory when permitted (:func:`enter_realtime`; restored at
+                the end); what was applied goes to the summary. Locking the
+                memory takes tens of milliseconds: a caller whose robot link
+                already runs at 1 kHz calls :func:`enter_realtime` itself
+                before the link starts (``wtp teach`` does).
 
         Returns:
             The :class:`LoopSummary`.
@@ -214,6 +288,11 @@ class TeachLoop:
         gc.freeze()  # no collect here: it could take longer than a cycle
         gc.disable()
         sys.setswitchinterval(5e-4)
+        rt = enter_realtime() if realtime else None
+        if rt is not None:
+            summ.realtime = {k: v for k, v in rt.items() if not k.startswith("_")}
+            if rt["notes"] and self.say is not None:
+                self.say("real-time scheduling: " + "; ".join(rt["notes"]))
         try:
             while not self.stop_requested:
                 now = time.monotonic()
@@ -325,6 +404,8 @@ class TeachLoop:
             self.request_stop("interrupt")
         finally:
             t_loop_end = time.monotonic()   # the hold at the end is not the session
+            if rt is not None:
+                leave_realtime(rt)
             sys.setswitchinterval(old_switch)
             gc.unfreeze()
             if gc_was_enabled:

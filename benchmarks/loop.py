@@ -677,7 +677,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="wtp-bench-loop-") as tmp:
         tmpdir = Path(tmp)
         if "cycle" in parts:
-            from wtp.runtime.loop import enter_realtime, leave_realtime
+            from wtp.realtime import enter_realtime, leave_realtime
 
             rt = enter_realtime() if args.realtime else None
             try:

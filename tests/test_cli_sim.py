@@ -228,3 +228,20 @@ def test_port_in_use_gives_a_hint(capsys):
 def test_usage_errors_exit_2(capsys, args):
     assert main(["sim", *args]) == 2
     assert "usage" in capsys.readouterr().err
+
+
+def test_realtime_clock_threads_when_permitted():
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "wtp", "-q", "sim", "--duration", "0.5",
+                           "--robot-port", "0", "--sensor-port", "0", "--http-port", "0",
+                           "--realtime"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    counters = json.loads(proc.stdout.splitlines()[-1])
+    for key in ("robot_link", "sensor"):
+        rt = counters[key]["realtime"]
+        if os.geteuid() == 0:
+            assert rt["sched_fifo"] and rt["priority"] == 70, rt
+        else:
+            assert rt["notes"], rt

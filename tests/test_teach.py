@@ -245,7 +245,7 @@ def test_realtime_is_applied_when_permitted_and_undone_after(capsys, tmp_path):
 
 
 def test_realtime_not_permitted_runs_normally(monkeypatch):
-    from wtp.runtime import loop
+    from wtp import realtime as loop
 
     def refuse(*_):
         raise PermissionError(1, "Operation not permitted")

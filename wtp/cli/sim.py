@@ -96,6 +96,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                              "before starting (a warm sensor; default: 0)")
     parser.add_argument("--seed", type=int, default=0, metavar="N",
                         help="seed of the sensor noise (default: 0)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="run the controller's and the sensor's clock threads with "
+                             "real-time scheduling (SCHED_FIFO, priority 70, below a "
+                             "`wtp teach --realtime` loop) when permitted, as a real "
+                             "controller's clock is")
     parser.set_defaults(run=run)
     return parser
 
@@ -129,7 +134,7 @@ def run(args) -> int:
     http_port = sensor.link.http_port if args.http_port is None else args.http_port
     try:
         world.serve(host=args.host, robot_port=robot_port, sensor_port=sensor_port,
-                    http_port=http_port, pc_port=args.pc_port)
+                    http_port=http_port, pc_port=args.pc_port, start=False)
     except (OSError, ValueError, DriverError) as exc:
         raise WtpError(f"cannot open the simulator's endpoints on {args.host} "
                        f"(robot {robot_port}, sensor {sensor_port}, http {http_port}): {exc}; "
@@ -144,6 +149,9 @@ def run(args) -> int:
     import gc
 
     gc.freeze()
+    from wtp.realtime import SIM_PRIORITY
+
+    world.start(realtime_priority=SIM_PRIORITY if args.realtime else None)
     with world:
         sys.stdout.write(json.dumps(world.addresses) + "\n")
         sys.stdout.flush()
@@ -176,8 +184,13 @@ def _print_counters(world) -> None:
     import sys
 
     try:
-        sys.stdout.write(json.dumps({"robot_link": world.link.counters.as_dict(),
-                                     "sensor": world.netft.counters.as_dict()}) + "\n")
+        out = {"robot_link": world.link.counters.as_dict(),
+               "sensor": world.netft.counters.as_dict()}
+        for key, endpoint in (("robot_link", world.link), ("sensor", world.netft)):
+            if endpoint.realtime is not None:
+                out[key]["realtime"] = {k: v for k, v in endpoint.realtime.items()
+                                        if not k.startswith("_")}
+        sys.stdout.write(json.dumps(out) + "\n")
         sys.stdout.flush()
     except (OSError, ValueError):   # the owner is gone
         pass

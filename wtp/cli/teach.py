@@ -50,8 +50,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--realtime", action="store_true",
                    help="run the control loop with real-time scheduling (SCHED_FIFO, "
                         "priority 80) and locked memory when permitted (root, CAP_SYS_NICE "
-                        "and CAP_IPC_LOCK, or rtprio/memlock limits); otherwise the "
-                        "session runs normally and says what was not applied")
+                        "and CAP_IPC_LOCK, or rtprio/memlock limits), and with --sim the "
+                        "simulator's clocks too (priority 70); otherwise the session runs "
+                        "normally and says what was not applied")
     p.add_argument("--json", action="store_true",
                    help="print a summary object on stdout at the end")
     p.set_defaults(run=run)
@@ -118,14 +119,15 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
         keys: read keys from the terminal (True), not at all (False), or a
             ``callable() -> str`` returning the keys typed since its last call.
         realtime: real-time scheduling of the loop when permitted
-            (:meth:`~wtp.runtime.loop.TeachLoop.run`).
+            (:func:`wtp.realtime.enter_realtime`), and of the simulator's
+            clock threads with ``sim``.
     """
     import time
 
     from wtp.recorder import RecorderProcess
     from wtp.runtime.cell import Cell, open_sim_cell
 
-    from wtp.runtime.loop import enter_realtime, leave_realtime
+    from wtp.realtime import enter_realtime, leave_realtime
 
     say = say or (lambda m: None)
     rate = float(robot.link.rate_hz)
@@ -141,7 +143,8 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
             + (f", faults {faults}" if faults else "") + ")")
         simcell = open_sim_cell(robot, sensor, sim_tool or tool, operator=operator,
                                 operator_relative=operator_relative, faults=faults, seed=seed,
-                                process=True, sensor_age_s=sensor_age_s)
+                                process=True, sensor_age_s=sensor_age_s,
+                                realtime=realtime)
         cell = simcell.cell
     else:
         cell = Cell(robot, sensor)

@@ -317,7 +317,7 @@ class SimCell:
 def open_sim_cell(robot, sensor, tool, *, operator=None, operator_relative: bool = False,
                   faults: str | None = None, seed: int = 0, connect_timeout: float = 2.0,
                   start: bool = True, process: bool = False,
-                  sensor_age_s: float = 0.0) -> SimCell:
+                  sensor_age_s: float = 0.0, realtime: bool = False) -> SimCell:
     """Start the built-in simulator on loopback and connect to it.
 
     Args:
@@ -333,13 +333,15 @@ def open_sim_cell(robot, sensor, tool, *, operator=None, operator_relative: bool
             physics does not share the interpreter lock with the PC's loop
             (what timing measurements need); ``world`` is then ``None``.
         sensor_age_s: let the sensor's thermal drift run ahead [s].
+        realtime: with ``process``, the simulator's clock threads run with
+            real-time scheduling when permitted (``wtp sim --realtime``).
 
     Raises:
         DriverError: the simulator did not answer in time.
     """
     if process:
         return _open_sim_process(robot, sensor, tool, operator, operator_relative, faults,
-                                 seed, connect_timeout, sensor_age_s)
+                                 seed, connect_timeout, sensor_age_s, realtime)
     from wtp.sim.world import World
 
     world = World(robot, sensor, tool, operator=operator, operator_relative=operator_relative,
@@ -394,7 +396,7 @@ def _wait_first_message(cell, timeout: float) -> None:
 
 
 def _open_sim_process(robot, sensor, tool, operator, operator_relative, faults, seed,
-                      timeout, sensor_age_s) -> SimCell:
+                      timeout, sensor_age_s, realtime=False) -> SimCell:
     """``wtp sim`` in a child process, profiles handed over as files."""
     import json
     import os
@@ -432,6 +434,8 @@ def _open_sim_process(robot, sensor, tool, operator, operator_relative, faults, 
             cmd += ["--faults", faults]
         if sensor_age_s:
             cmd += ["--sensor-age", str(float(sensor_age_s))]
+        if realtime:
+            cmd += ["--realtime"]
         err_path = d / "sim-stderr.txt"
         with open(err_path, "wb") as err_file:
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file,

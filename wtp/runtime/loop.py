@@ -31,73 +31,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LoopSummary", "TeachLoop", "percentiles_us", "enter_realtime", "leave_realtime"]
+from wtp.realtime import enter_realtime, leave_realtime
 
-#: SCHED_FIFO priority of the control loop with ``realtime`` (1..99; above
-#: the kernel's threaded interrupt handlers' default 50)
-REALTIME_PRIORITY = 80
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
-
-
-def _libc():
-    import ctypes
-    import ctypes.util
-
-    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-
-
-def enter_realtime(priority: int = REALTIME_PRIORITY, lock_memory: bool = True) -> dict:
-    """Run the calling thread with SCHED_FIFO and lock the process's memory,
-    as far as permitted (root, CAP_SYS_NICE/CAP_IPC_LOCK, or RLIMIT_RTPRIO /
-    RLIMIT_MEMLOCK large enough).
-
-    The loop blocks on the socket between cycles, so a real-time priority
-    does not starve the machine; it makes the wake-up on a packet preempt
-    everything else (the recorder, the simulator, other users), and locked
-    memory keeps page faults out of the cycle.
-
-    Returns:
-        ``{"sched_fifo": bool, "priority": int, "memory_locked": bool,
-        "notes": [why something was not applied]}``; the previous policy
-        under ``"_previous"`` for :func:`leave_realtime`.
-    """
-    import ctypes
-    import os
-
-    info = {"sched_fifo": False, "priority": 0, "memory_locked": False, "notes": []}
-    try:
-        info["_previous"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-        info["sched_fifo"], info["priority"] = True, int(priority)
-    except (AttributeError, OSError) as exc:
-        info["notes"].append(f"SCHED_FIFO not applied: {exc}")
-    if lock_memory:
-        try:
-            if _libc().mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-                err = ctypes.get_errno()
-                raise OSError(err, os.strerror(err))
-            info["memory_locked"] = True
-        except OSError as exc:
-            info["notes"].append(f"memory not locked: {exc}")
-    return info
-
-
-def leave_realtime(info: dict) -> None:
-    """Undo :func:`enter_realtime` (previous policy, memory unlocked)."""
-    import os
-
-    if info.get("sched_fifo") and "_previous" in info:
-        policy, prio = info["_previous"]
-        try:
-            os.sched_setscheduler(0, policy, os.sched_param(prio))
-        except OSError:
-            pass
-    if info.get("memory_locked"):
-        try:
-            _libc().munlockall()
-        except OSError:
-            pass
-
+__all__ = ["LoopSummary", "TeachLoop", "percentiles_us"]
 
 def percentiles_us(values_s) -> dict:
     """median, p99, p99.9 and max of durations given in seconds, in µs."""
@@ -243,10 +179,10 @@ class TeachLoop:
             hold_at_end_s: answer with hold requests this long at the end.
             t0_monotonic: the session clock's origin (the recorder's).
             realtime: run the loop's thread with SCHED_FIFO and locked
-                memory when permitted (:func:`enter_realtime`; restored at
+                memory when permitted (:func:`wtp.realtime.enter_realtime`; restored at
                 the end); what was applied goes to the summary. Locking the
                 memory takes tens of milliseconds: a caller whose robot link
-                already runs at 1 kHz calls :func:`enter_realtime` itself
+                already runs at 1 kHz calls it itself
                 before the link starts (``wtp teach`` does).
 
         Returns:

@@ -385,7 +385,17 @@ class SimRobotLink:
                 c.unexpected += 1
 
     # -- threaded clock ----------------------------------------------------
+    #: SCHED_FIFO priority of the clock thread (``None``: normal scheduling);
+    #: set before :meth:`start` (``wtp sim --realtime``)
+    realtime_priority: int | None = None
+    #: what the clock thread got (:func:`wtp.realtime.enter_realtime`)
+    realtime: dict | None = None
+
     def _run(self) -> None:
+        if self.realtime_priority is not None:
+            from wtp.realtime import enter_realtime
+
+            self.realtime = enter_realtime(self.realtime_priority, lock_memory=False)
         period = self.period_s
         spin = self.spin_s
         next_start = time.monotonic()

@@ -337,10 +337,18 @@ class World:
             self.start()
         return self
 
-    def start(self) -> None:
-        """Start the endpoints' threads (after :meth:`serve` with ``start=False``)."""
+    def start(self, realtime_priority: int | None = None) -> None:
+        """Start the endpoints' threads (after :meth:`serve` with ``start=False``).
+
+        Args:
+            realtime_priority: run both clock threads with SCHED_FIFO at this
+                priority when permitted (a real controller's clock is
+                real-time; ``None``: normal scheduling).
+        """
         if self._link is None:
             raise WtpError("World.start: call serve() first")
+        self._netft.realtime_priority = realtime_priority
+        self._link.realtime_priority = realtime_priority
         self._netft.start()
         self._link.start()
 

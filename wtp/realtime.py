@@ -1,0 +1,82 @@
+"""Real-time scheduling of a thread, when the machine permits it.
+
+Used by the control loop (``wtp teach --realtime``) and by the simulator's
+clock threads (``wtp sim --realtime``): SCHED_FIFO for the calling thread
+(children of the process start with the normal policy) and, optionally,
+all of the process's memory locked. Nothing here raises for a missing
+permission: the result says what was applied and why not.
+"""
+
+from __future__ import annotations
+
+__all__ = ["REALTIME_PRIORITY", "SIM_PRIORITY", "enter_realtime", "leave_realtime"]
+
+#: SCHED_FIFO priority of the control loop with ``--realtime`` (1..99; above
+#: the kernel's threaded interrupt handlers' default 50)
+REALTIME_PRIORITY = 80
+#: the simulator's clock threads: below the loop, which must preempt them
+SIM_PRIORITY = 70
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def _libc():
+    import ctypes
+    import ctypes.util
+
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+
+def enter_realtime(priority: int = REALTIME_PRIORITY, lock_memory: bool = True) -> dict:
+    """Run the calling thread with SCHED_FIFO (not inherited by child
+    processes) and lock the process's memory, as far as permitted (root, CAP_SYS_NICE/CAP_IPC_LOCK, or RLIMIT_RTPRIO /
+    RLIMIT_MEMLOCK large enough).
+
+    The loop blocks on the socket between cycles, so a real-time priority
+    does not starve the machine; it makes the wake-up on a packet preempt
+    everything else (the recorder, the simulator, other users), and locked
+    memory keeps page faults out of the cycle.
+
+    Returns:
+        ``{"sched_fifo": bool, "priority": int, "memory_locked": bool,
+        "notes": [why something was not applied]}``; the previous policy
+        under ``"_previous"`` for :func:`leave_realtime`.
+    """
+    import ctypes
+    import os
+
+    info = {"sched_fifo": False, "priority": 0, "memory_locked": False, "notes": []}
+    try:
+        info["_previous"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        # children (the recorder, a simulator) start with the normal policy
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
+                              os.sched_param(int(priority)))
+        info["sched_fifo"], info["priority"] = True, int(priority)
+    except (AttributeError, OSError) as exc:
+        info["notes"].append(f"SCHED_FIFO not applied: {exc}")
+    if lock_memory:
+        try:
+            if _libc().mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                err = ctypes.get_errno()
+                raise OSError(err, os.strerror(err))
+            info["memory_locked"] = True
+        except OSError as exc:
+            info["notes"].append(f"memory not locked: {exc}")
+    return info
+
+
+def leave_realtime(info: dict) -> None:
+    """Undo :func:`enter_realtime` (previous policy, memory unlocked)."""
+    import os
+
+    if info.get("sched_fifo") and "_previous" in info:
+        policy, prio = info["_previous"]
+        policy &= ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(prio))
+        except OSError:
+            pass
+    if info.get("memory_locked"):
+        try:
+            _libc().munlockall()
+        except OSError:
+            pass

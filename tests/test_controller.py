@@ -379,7 +379,7 @@ def test_twisting_the_handle_then_letting_go_is_not_incoherent_motion():
     for _ in range(int(1.5 * RATE)):
         out = cycle(world, ctrl)
         assert out.motion_allowed, out.reason
-        fastest = max(fastest, float(np.linalg.norm(ctrl.estimator.estimate.velocity_in_base)))
+        fastest = max(fastest, float(np.linalg.norm(out.motion.velocity_in_base)))
     # the sensor origin did move faster than "moving" after the release
     assert fastest > ctrl.limits.motion_speed
 

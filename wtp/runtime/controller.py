@@ -143,6 +143,7 @@ _COMP_TN = _comp.O_TORQUE_NORM
 _ADM_P = _adm.OUT_POSITION
 _ADM_R = _adm.OUT_ROTATION
 _ADM_T = _adm.OUT_TWIST
+_ADM_SAT = _adm.OUT_SAT_SPEED   # the four saturation flags follow each other
 _EST_V = _kf.O_VELOCITY
 _I_DEADMAN, _I_ROBOT_FAULT, _I_ROBOT_MISSED = _saf.I_DEADMAN, _saf.I_ROBOT_FAULT, \
     _saf.I_ROBOT_MISSED
@@ -439,6 +440,12 @@ class ControllerOutputs:
         admittance_saturated: an admittance speed/accel limit was hit.
         joint_speed_limited: the joint speed limit scaled this cycle's step.
         manipulability: last evaluated manipulability (``nan`` if none).
+        contact_force_norm, handle_speed: cheap scalars for a loop's
+            statistics.
+
+    ``contact``, ``motion``, ``handle_ref_*`` and ``handle_twist`` are built
+    from the kernels' arrays on their first access in a cycle (properties):
+    most cycles nobody reads them.
     """
 
     cycle: int = 0
@@ -452,15 +459,73 @@ class ControllerOutputs:
     reason: Reason = Reason.NONE
     motion_allowed: bool = False
     raw_wrench: tuple = (0.0,) * 6
-    contact: ContactWrench | None = None
-    motion: MotionEstimate | None = None
     pose_sensor_in_base: np.ndarray = field(default_factory=lambda: np.eye(4))
-    handle_ref_position: tuple = (0.0, 0.0, 0.0)
-    handle_ref_rotation: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    handle_twist: tuple = (0.0,) * 6
     admittance_saturated: bool = False
     joint_speed_limited: bool = False
     manipulability: float = math.nan
+    # the objects below are built from the kernels' arrays on first access
+    # in a cycle (most cycles nobody reads them)
+    _ctl: "Controller | None" = field(default=None, repr=False, compare=False)
+    _built: list = field(default_factory=lambda: [-1, -1, -1], repr=False, compare=False)
+
+    @property
+    def contact(self) -> ContactWrench | None:
+        """The compensation output of this cycle (:class:`ContactWrench`)."""
+        if self._ctl is None or self.cycle == 0:
+            return None
+        comp = self._ctl.compensator
+        if self._built[0] != self.cycle:
+            self._built[0] = self.cycle
+            comp._publish()
+        return comp.output
+
+    @property
+    def motion(self) -> MotionEstimate | None:
+        """The estimator output of this cycle (:class:`MotionEstimate`)."""
+        if self._ctl is None or self.cycle == 0:
+            return None
+        est = self._ctl.estimator
+        if self._built[1] != self.cycle:
+            self._built[1] = self.cycle
+            est._publish()
+        return est.estimate
+
+    def _admittance(self):
+        adm = self._ctl.admittance
+        if self._built[2] != self.cycle:
+            self._built[2] = self.cycle
+            adm._publish()
+        return adm.output
+
+    @property
+    def handle_ref_position(self) -> tuple:
+        """(3,) admittance reference position of the handle [m], base."""
+        return self._admittance().position if self._ctl is not None else (0.0, 0.0, 0.0)
+
+    @property
+    def handle_ref_rotation(self) -> tuple:
+        """Admittance reference rotation of the handle (3 rows), base."""
+        return self._admittance().rotation if self._ctl is not None else (
+            (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @property
+    def handle_twist(self) -> tuple:
+        """(6,) admittance twist [m/s, rad/s], base axes."""
+        return self._admittance().twist if self._ctl is not None else (0.0,) * 6
+
+    @property
+    def contact_force_norm(self) -> float:
+        """|contact force| at the handle [N] (cheap: no object built)."""
+        return 0.0 if self._ctl is None else float(
+            self._ctl.compensator.kernel_out[_COMP_FN])
+
+    @property
+    def handle_speed(self) -> float:
+        """|commanded handle velocity| [m/s] (cheap: no object built)."""
+        if self._ctl is None:
+            return 0.0
+        t = self._ctl.admittance.kernel_out[_ADM_T:_ADM_T + 3].tolist()
+        return math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
 
 
 class Controller:
@@ -572,7 +637,7 @@ class Controller:
         self._q_meas_last = None
         self._bad_q_run = 0  # consecutive non-finite joint measurements
         self._raw_last = (0.0,) * 6
-        self.output = ControllerOutputs(max_force=float(tool.limits.max_force))
+        self.output = ControllerOutputs(max_force=float(tool.limits.max_force), _ctl=self)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -784,8 +849,6 @@ class Controller:
                      est.kernel_params, est.kernel_out, comp.kernel_params, comp.kernel_out,
                      self._g_arr, self.cycle_values, inputs, inp.deadman, inp.robot_fault,
                      missed, status, inp.wrench_age)
-        motion = est._publish()
-        contact = comp._publish()
         cand = None
         limited = False
         guiding = saf.output.state is _GUIDING
@@ -806,7 +869,8 @@ class Controller:
                     cand = self._cand
                     limited = self._cand_info[_CI_LIMITED] != 0.0
             else:
-                cand, limited = self._candidate_general(contact.filtered, inputs)
+                cand, limited = self._candidate_general(comp.kernel_out[_COMP_F:_COMP_F + 6],
+                                                        inputs)
             if cand is not None and self._manip is not None:
                 self._manip_count += 1
                 if self._manip_count >= self._manip_every:
@@ -828,8 +892,6 @@ class Controller:
                 # the set-point lags the admittance: pull its pose back
                 adm.reset(self.model.fk(self._q_ref, "handle"),
                           velocity=adm.kernel_out[_ADM_T:_ADM_T + 6].copy())
-            elif guiding:
-                adm._publish()
         elif not self._adm_synced:
             self._resync_admittance()
         dec = saf._publish()
@@ -843,14 +905,11 @@ class Controller:
         out.coherent = dec.coherent
         out.sensor_ok = saf.kernel_out[_SO_SENSOR] == 0.0
         out.raw_wrench = raw
-        out.contact = contact
-        out.motion = motion
         out.pose_sensor_in_base = self._bMs
-        a = adm.output
-        out.handle_ref_position = a.position
-        out.handle_ref_rotation = a.rotation
-        out.handle_twist = a.twist
-        out.admittance_saturated = guiding and a.saturated
+        k = adm.kernel_out
+        out.admittance_saturated = guiding and (k[_ADM_SAT] != 0.0 or k[_ADM_SAT + 1] != 0.0
+                                                or k[_ADM_SAT + 2] != 0.0
+                                                or k[_ADM_SAT + 3] != 0.0)
         out.joint_speed_limited = limited
         return out
 

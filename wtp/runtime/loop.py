@@ -24,7 +24,6 @@ and the recording is finalised by its owner.
 from __future__ import annotations
 
 import gc
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -312,11 +311,10 @@ class TeachLoop:
                         out.state.name == "ARMED":
                     self.say("the dead-man was already held when the session armed: "
                              "release it and press it again to start guiding")
-                c = out.contact
-                if c is not None and c.force_norm > max_f:
-                    max_f = c.force_norm
-                tw = out.handle_twist
-                v = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+                f = out.contact_force_norm
+                if f > max_f:
+                    max_f = f
+                v = out.handle_speed
                 if v > max_v:
                     max_v = v
                 # compute time: message received → answer encoded, recording

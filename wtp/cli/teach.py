@@ -137,6 +137,12 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
     rt = enter_realtime() if realtime else None
     if rt is not None and rt["notes"]:
         say("real-time scheduling: " + "; ".join(rt["notes"]))
+    # build the controller before any link runs: its kernels compile (first
+    # run on a machine: seconds) or load from the cache here, not while a
+    # controller waits for answers
+    from wtp.runtime.controller import Controller
+
+    controller = Controller.from_profiles(robot, tool, zero, sensor)
     if sim:
         say(f"starting the simulator ({robot.name}, {sensor.name}, {tool.name}"
             + (f", operator {operator}" if operator else ", no operator")
@@ -157,7 +163,7 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
             t0 = time.monotonic()
             writer.metadata("teach", {"sim": bool(sim), "operator": str(operator or ""),
                                           "faults": faults or "", "seed": seed})
-            controller, zero_info = _prepare(cell, robot, sensor, tool, zero, writer, t0, say)
+            zero_info = _prepare(cell, controller, robot, sensor, tool, zero, writer, t0, say)
             from wtp.runtime.loop import TeachLoop
 
             if callable(keys):            # tests and tools type keys programmatically
@@ -216,8 +222,9 @@ def _attach_profiles(writer, *profiles) -> None:
         writer.attach_profile(kind, getattr(prof, "name", kind) or kind, text)
 
 
-def _prepare(cell, robot, sensor, tool, zero, writer, t0, say):
-    """First messages, zero at start (or the given zero), gravity check, arm."""
+def _prepare(cell, controller, robot, sensor, tool, zero, writer, t0, say):
+    """First messages, zero at start (or the given zero), gravity check, arm;
+    returns what the zero was (for the summary)."""
     import time
 
     import numpy as np
@@ -228,9 +235,6 @@ def _prepare(cell, robot, sensor, tool, zero, writer, t0, say):
     from wtp.errors import DriverError, SafetyFault, ZeroingError
     from wtp.frames import quaternion_from_matrix
     from wtp.profiles import ZeroState
-    from wtp.runtime.controller import Controller
-
-    controller = Controller.from_profiles(robot, tool, zero, sensor)
     model = controller.model
     period = 1.0 / controller.rate_hz
     # wait for the robot; hold where it stands; clear a stale link fault
@@ -318,7 +322,7 @@ def _prepare(cell, robot, sensor, tool, zero, writer, t0, say):
                   dec.reason.value if dec.reason else "")
     if dec.state.name != "ARMED":
         raise SafetyFault(dec.reason.value or "arm_refused", "the supervisor refused to arm")
-    return controller, info
+    return info
 
 
 def _utc_now() -> str:

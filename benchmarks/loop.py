@@ -375,7 +375,8 @@ STAGES = ("receive_robot", "receive_wrench", "controller_step", "answer_encode_s
 
 
 def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
-                tmpdir: Path, loop_crosscheck: bool = True) -> dict:
+                tmpdir: Path, loop_crosscheck: bool = True, realtime: bool = False) -> dict:
+    from wtp.realtime import pin_apart, unpin
     from wtp.recorder import RecorderProcess
     from wtp.runtime.loop import TeachLoop
     from wtp.session import SessionWriter
@@ -395,7 +396,13 @@ def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
     path = tmpdir / f"cycle-{robot_name}.mcap"
     with RecorderProcess(path, command="benchmark", rate_hz=robot.link.rate_hz,
                          overwrite=True) as writer:
-        compute, states, stage_t = _mirror_run(cell, ctrl, writer, n, stages=True)
+        pins = pin_apart([writer._process.pid]) if realtime else None
+        try:
+            compute, states, stage_t = _mirror_run(cell, ctrl, writer, n, stages=True)
+        finally:
+            if pins is not None:
+                unpin(pins)
+                result["cpus"] = {k: v for k, v in pins.items() if not k.startswith("_")}
         dropped = writer.dropped
     same = sum(a == b for a, b in zip(states, states_gen))
     st = np.array(states)
@@ -448,7 +455,12 @@ def bench_cycle(robot_name: str, n_guiding: int, n_hold: int, pace_hz: float,
                              overwrite=True) as writer:
             loop = TeachLoop(cell, ctrl, writer)
             loop_holder["loop"] = loop
-            summ = loop.run(None, hold_at_end_s=0.0)
+            pins = pin_apart([writer._process.pid]) if realtime else None
+            try:
+                summ = loop.run(None, hold_at_end_s=0.0)
+            finally:
+                if pins is not None:
+                    unpin(pins)
         result["teachloop_run"] = {
             "cycles": summ.cycles, "cycle_us": {k: round(v, 2) for k, v in
                                                 summ.cycle_us.items()},
@@ -483,7 +495,12 @@ def bench_sim_run(robot_name: str, rate_hz: float, duration_s: float, tmpdir: Pa
                          operator_relative=True, duration=duration_s, overwrite=True,
                          keys=False, status=False, realtime=realtime)
     d = summ.to_dict()
+    from wtp.session import read_session
+
+    recorded = read_session(out, topics=("/loop",)).summary
     return {"robot": robot_name, "protocol": robot.link.protocol, "rate_hz_set": rate_hz,
+            "record_dropped": recorded.get("record_dropped"),
+            "recorded_cycles": recorded.get("cycles"),
             "duration_s": round(d["duration_s"], 2), "cycles": d["cycles"],
             "rate_hz": round(d["rate_hz"], 2), "deadline_misses": d["deadline_misses"],
             "missing_packets": d["missing_packets"],
@@ -662,9 +679,12 @@ def main(argv=None) -> int:
     p.add_argument("--pace-hz", type=float, default=2000.0,
                    help="replay rate of the datagrams in the per-cycle part (0: flat out)")
     p.add_argument("--sim-seconds", type=float, default=None)
+    p.add_argument("--robots", default=",".join(ROBOTS),
+                   help="robots of the per-cycle part (default: %(default)s)")
     p.add_argument("--realtime", action="store_true",
-                   help="SCHED_FIFO and locked memory for the loop when permitted (the "
-                        "per-cycle replay's thread, and wtp teach --realtime in the sim runs)")
+                   help="SCHED_FIFO and locked memory for the loop when permitted, the loop "
+                        "on a CPU apart from the recorder (the per-cycle replay's thread, and "
+                        "wtp teach --realtime in the sim runs)")
     args = p.parse_args(argv)
     parts = set(args.parts.split(","))
     n = args.cycles or (5000 if args.quick else 100_000)
@@ -681,7 +701,9 @@ def main(argv=None) -> int:
 
             rt = enter_realtime() if args.realtime else None
             try:
-                report["cycle"] = [bench_cycle(r, n, n, args.pace_hz, tmpdir) for r in ROBOTS]
+                report["cycle"] = [bench_cycle(r, n, n, args.pace_hz, tmpdir,
+                                               realtime=args.realtime)
+                                   for r in args.robots.split(",")]
             finally:
                 if rt is not None:
                     leave_realtime(rt)

@@ -257,3 +257,25 @@ def test_realtime_not_permitted_runs_normally(monkeypatch):
     assert any("SCHED_FIFO not applied" in n for n in info["notes"])
     assert any("memory not locked" in n for n in info["notes"])
     loop.leave_realtime(info)    # nothing to undo: no error
+
+
+def test_pin_apart_keeps_the_loop_alone_and_unpin_restores():
+    import subprocess
+    import sys
+
+    from wtp.realtime import pin_apart, unpin
+
+    before = os.sched_getaffinity(0)
+    helper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        info = pin_apart([helper.pid])
+        if len(before) < 2:
+            assert info["loop_cpu"] is None and info["notes"]
+        else:
+            assert os.sched_getaffinity(0) == {max(before)}
+            assert os.sched_getaffinity(helper.pid) == before - {max(before)}
+        unpin(info)
+        assert os.sched_getaffinity(0) == before
+    finally:
+        helper.kill()
+        helper.wait()

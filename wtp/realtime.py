@@ -3,13 +3,14 @@
 Used by the control loop (``wtp teach --realtime``) and by the simulator's
 clock threads (``wtp sim --realtime``): SCHED_FIFO for the calling thread
 (children of the process start with the normal policy) and, optionally,
-all of the process's memory locked. Nothing here raises for a missing
+all of the process's memory locked; and the loop kept on a CPU of its own,
+apart from its helper processes (:func:`pin_apart`). Nothing here raises for a missing
 permission: the result says what was applied and why not.
 """
 
 from __future__ import annotations
 
-__all__ = ["REALTIME_PRIORITY", "SIM_PRIORITY", "enter_realtime", "leave_realtime"]
+__all__ = ["REALTIME_PRIORITY", "SIM_PRIORITY", "enter_realtime", "leave_realtime", "pin_apart", "unpin"]
 
 #: SCHED_FIFO priority of the control loop with ``--realtime`` (1..99; above
 #: the kernel's threaded interrupt handlers' default 50)
@@ -78,5 +79,55 @@ def leave_realtime(info: dict) -> None:
     if info.get("memory_locked"):
         try:
             _libc().munlockall()
+        except OSError:
+            pass
+
+
+def pin_apart(helper_pids=()) -> dict:
+    """Keep the calling thread (the control loop) and its helper processes
+    (recorder, simulator) on different CPUs: the loop on the last CPU, the
+    helpers on the others. A helper that runs on the loop's CPU while the
+    loop waits for a packet evicts the loop's code and data from the CPU's
+    caches, and the next cycle runs several times slower.
+
+    Returns:
+        ``{"loop_cpu": int | None, "helper_cpus": [...], "notes": [...]}``;
+        nothing is changed on a machine with one CPU.
+    """
+    import os
+
+    info = {"loop_cpu": None, "helper_cpus": [], "notes": []}
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError) as exc:
+        info["notes"].append(f"CPU affinity not available: {exc}")
+        return info
+    if len(cpus) < 2:
+        info["notes"].append("one CPU: the loop and its helpers share it")
+        return info
+    info["_previous"] = set(cpus)
+    loop_cpu, others = cpus[-1], set(cpus[:-1])
+    for pid in helper_pids:
+        try:
+            for tid in os.listdir(f"/proc/{pid}/task"):   # every thread of the helper
+                os.sched_setaffinity(int(tid), others)
+        except OSError as exc:
+            info["notes"].append(f"process {pid} not moved: {exc}")
+    try:
+        os.sched_setaffinity(0, {loop_cpu})
+    except OSError as exc:
+        info["notes"].append(f"loop not pinned: {exc}")
+        return info
+    info["loop_cpu"], info["helper_cpus"] = loop_cpu, sorted(others)
+    return info
+
+
+def unpin(info: dict) -> None:
+    """The calling thread back on the CPUs it had before :func:`pin_apart`."""
+    import os
+
+    if info.get("loop_cpu") is not None and "_previous" in info:
+        try:
+            os.sched_setaffinity(0, info["_previous"])
         except OSError:
             pass

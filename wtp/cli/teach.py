@@ -135,6 +135,7 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
     # before any link runs: locking the memory takes tens of milliseconds,
     # longer than a 1 kHz controller waits for an answer
     rt = enter_realtime() if realtime else None
+    pins = None
     if rt is not None and rt["notes"]:
         say("real-time scheduling: " + "; ".join(rt["notes"]))
     # build the controller before any link runs: its kernels compile (first
@@ -179,9 +180,20 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
                 old = None
             say("armed: hold the dead-man and guide the handle"
                 + ("; keys: space waypoint, r record, c clear a fault, q quit" if poll else ""))
+            if rt is not None:   # the loop on a CPU of its own, the helpers elsewhere
+                from wtp.realtime import pin_apart
+
+                helpers = [writer._process.pid]
+                if simcell is not None and simcell.process is not None:
+                    helpers.append(simcell.process.pid)
+                pins = pin_apart(helpers)
             try:
                 summary = loop.run(duration, t0_monotonic=t0)
             finally:
+                if pins is not None:
+                    from wtp.realtime import unpin
+
+                    unpin(pins)
                 if old is not None:
                     signal.signal(signal.SIGTERM, old)
                 if restore is not None:
@@ -205,6 +217,8 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
         summary.links["simulator"] = simcell.sim_counters
     if rt is not None:
         summary.realtime = {k: v for k, v in rt.items() if not k.startswith("_")}
+        if pins is not None:
+            summary.realtime["cpus"] = {k: v for k, v in pins.items() if not k.startswith("_")}
     return summary
 
 

@@ -180,13 +180,13 @@ def teach_session(robot, sensor, tool, zero, out, *, sim: bool, operator=None,
                 old = None
             say("armed: hold the dead-man and guide the handle"
                 + ("; keys: space waypoint, r record, c clear a fault, q quit" if poll else ""))
-            if rt is not None:   # the loop on a CPU of its own, the helpers elsewhere
+            if rt is not None:
+                # the loop on a CPU of its own, the recorder elsewhere; a
+                # simulator stays free to use every CPU (on one CPU with the
+                # recorder its 1 kHz clock fell behind)
                 from wtp.realtime import pin_apart
 
-                helpers = [writer._process.pid]
-                if simcell is not None and simcell.process is not None:
-                    helpers.append(simcell.process.pid)
-                pins = pin_apart(helpers)
+                pins = pin_apart([writer._process.pid])
             try:
                 summary = loop.run(duration, t0_monotonic=t0)
             finally:

@@ -10,7 +10,8 @@ permission: the result says what was applied and why not.
 
 from __future__ import annotations
 
-__all__ = ["REALTIME_PRIORITY", "SIM_PRIORITY", "enter_realtime", "leave_realtime", "pin_apart", "unpin"]
+__all__ = ["REALTIME_PRIORITY", "SIM_PRIORITY", "enter_realtime", "leave_realtime", "pin_apart", "unpin",
+           "RealtimeClock"]
 
 #: SCHED_FIFO priority of the control loop with ``--realtime`` (1..99; above
 #: the kernel's threaded interrupt handlers' default 50)
@@ -131,3 +132,22 @@ def unpin(info: dict) -> None:
             os.sched_setaffinity(0, info["_previous"])
         except OSError:
             pass
+
+
+class RealtimeClock:
+    """Mixin of an endpoint whose clock thread may run with SCHED_FIFO
+    (the simulator's robot link and sensor, ``wtp sim --realtime``).
+
+    Attributes:
+        realtime_priority: the clock thread's priority (``None``: normal
+            scheduling); set before the thread starts.
+        realtime: what the clock thread got (:func:`enter_realtime`).
+    """
+
+    realtime_priority: int | None = None
+    realtime: dict | None = None
+
+    def _enter_clock_realtime(self) -> None:
+        """Call first thing in the clock thread."""
+        if self.realtime_priority is not None:
+            self.realtime = enter_realtime(self.realtime_priority, lock_memory=False)

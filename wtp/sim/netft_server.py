@@ -40,6 +40,7 @@ import numpy as np
 from wtp.drivers import netft as rdt
 from wtp.drivers.base import resolve_ipv4
 from wtp.errors import DriverError, ProtocolError
+from wtp.realtime import RealtimeClock
 from wtp.sim.netfaults import NetFaultCounts, NetFaultInjector, NetFaultSettings
 
 __all__ = ["SimNetFTCounters", "SimNetFT"]
@@ -78,7 +79,7 @@ def _number(value: float) -> str:
     return str(int(value)) if float(value).is_integer() else repr(float(value))
 
 
-class SimNetFT:
+class SimNetFT(RealtimeClock):
     """A Net F/T box on loopback.
 
     Args:
@@ -365,17 +366,8 @@ class SimNetFT:
         self.handle_requests()
         return self.emit()
 
-    #: SCHED_FIFO priority of the clock thread (``None``: normal scheduling);
-    #: set before :meth:`start` (``wtp sim --realtime``)
-    realtime_priority: int | None = None
-    #: what the clock thread got (:func:`wtp.realtime.enter_realtime`)
-    realtime: dict | None = None
-
     def _run(self) -> None:
-        if self.realtime_priority is not None:
-            from wtp.realtime import enter_realtime
-
-            self.realtime = enter_realtime(self.realtime_priority, lock_memory=False)
+        self._enter_clock_realtime()
         period = self.period_s
         spin = self.spin_s
         self._t0 = time.monotonic() - self._ticks * period

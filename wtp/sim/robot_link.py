@@ -48,6 +48,7 @@ from wtp.drivers import rsi as rsi_codec
 from wtp.drivers import wtp_binary as wb
 from wtp.drivers.base import Status, resolve_ipv4
 from wtp.errors import DriverError, ProtocolError
+from wtp.realtime import RealtimeClock
 from wtp.sim.netfaults import NetFaultCounts, NetFaultInjector, NetFaultSettings
 
 __all__ = ["SimLinkCounters", "SimRobotLink", "answer_guard_s", "PROTOCOLS"]
@@ -104,7 +105,7 @@ class SimLinkCounters:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-class SimRobotLink:
+class SimRobotLink(RealtimeClock):
     """The controller end of a robot link, on a UDP socket.
 
     Args:
@@ -385,17 +386,8 @@ class SimRobotLink:
                 c.unexpected += 1
 
     # -- threaded clock ----------------------------------------------------
-    #: SCHED_FIFO priority of the clock thread (``None``: normal scheduling);
-    #: set before :meth:`start` (``wtp sim --realtime``)
-    realtime_priority: int | None = None
-    #: what the clock thread got (:func:`wtp.realtime.enter_realtime`)
-    realtime: dict | None = None
-
     def _run(self) -> None:
-        if self.realtime_priority is not None:
-            from wtp.realtime import enter_realtime
-
-            self.realtime = enter_realtime(self.realtime_priority, lock_memory=False)
+        self._enter_clock_realtime()
         period = self.period_s
         spin = self.spin_s
         next_start = time.monotonic()

@@ -306,9 +306,8 @@ def _mirror_run(cell, ctrl, writer, n: int, stages: bool):
 
     Returns (per-cycle compute [s], per-cycle state names, stage times or None).
     """
-    from wtp.drivers.base import Button
     from wtp.runtime.controller import ControllerInputs
-    from wtp.runtime.loop import TeachLoop
+    from wtp.runtime.loop import TeachLoop, fill_inputs
 
     loop = TeachLoop(cell, ctrl, writer)
     loop._t0 = time.monotonic()
@@ -318,8 +317,6 @@ def _mirror_run(cell, ctrl, writer, n: int, stages: bool):
     inp = ControllerInputs()
     receive_robot, receive_wrench, step, answer = (cell.receive_robot, cell.receive_wrench,
                                                    ctrl.step, cell.answer)
-    deadman_bit, record_bit, mark_bit, gun_bit = (Button.DEADMAN, Button.RECORD, Button.MARK,
-                                                   Button.GUN)
     compute = np.zeros(n)
     stage_t = np.zeros((n, 6)) if stages else None
     states = []
@@ -337,17 +334,7 @@ def _mirror_run(cell, ctrl, writer, n: int, stages: bool):
             if got is not None:
                 raw, wstatus, _, last_wrench_time = got
             t2 = mono()
-            b = s.buttons
-            inp.q_measured = s.q
-            inp.deadman = bool(b & deadman_bit)
-            inp.record = bool(b & record_bit)
-            inp.mark = bool(b & mark_bit)
-            inp.gun = bool(b & gun_bit)
-            inp.robot_fault = s.fault_bits
-            inp.robot_missed = 0
-            inp.raw_wrench = raw
-            inp.wrench_status = wstatus
-            inp.wrench_age = s.recv_time - last_wrench_time
+            fill_inputs(inp, s, raw, wstatus, last_wrench_time)
             out = step(inp)
             t3 = mono()
             answer(s, out.q_ref, hold=out.hold_request or not out.motion_allowed,

@@ -30,9 +30,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wtp.drivers.base import Button
 from wtp.realtime import enter_realtime, leave_realtime
 
-__all__ = ["LoopSummary", "TeachLoop", "percentiles_us"]
+__all__ = ["LoopSummary", "TeachLoop", "fill_inputs", "percentiles_us"]
+
+def fill_inputs(inp, sample, raw_wrench, wrench_status: int, wrench_time: float) -> None:
+    """A cycle's :class:`~wtp.runtime.controller.ControllerInputs` from the
+    robot's message (:class:`~wtp.runtime.cell.RobotSample`) and the newest
+    wrench (received at ``wrench_time``, monotonic [s])."""
+    b = sample.buttons
+    inp.q_measured = sample.q
+    inp.deadman = bool(b & Button.DEADMAN)
+    inp.record = bool(b & Button.RECORD)
+    inp.mark = bool(b & Button.MARK)
+    inp.gun = bool(b & Button.GUN)
+    inp.robot_fault = sample.fault_bits
+    inp.robot_missed = 0
+    inp.raw_wrench = raw_wrench
+    inp.wrench_status = wrench_status
+    inp.wrench_age = sample.recv_time - wrench_time
+
 
 def percentiles_us(values_s) -> dict:
     """median, p99, p99.9 and max of durations given in seconds, in µs."""
@@ -187,7 +205,6 @@ class TeachLoop:
         Returns:
             The :class:`LoopSummary`.
         """
-        from wtp.drivers.base import Button
         from wtp.runtime.controller import ControllerInputs
 
         cell, ctl, writer = self.cell, self.ctl, self.writer
@@ -252,17 +269,8 @@ class TeachLoop:
                 got = receive_wrench()
                 if got is not None:
                     raw, wstatus, _, last_wrench_time = got
+                fill_inputs(inp, s, raw, wstatus, last_wrench_time)
                 b = s.buttons
-                inp.q_measured = s.q
-                inp.deadman = bool(b & deadman_bit)
-                inp.record = bool(b & record_bit)
-                inp.mark = bool(b & mark_bit)
-                inp.gun = bool(b & gun_bit)
-                inp.robot_fault = s.fault_bits
-                inp.robot_missed = 0
-                inp.raw_wrench = raw
-                inp.wrench_status = wstatus
-                inp.wrench_age = s.recv_time - last_wrench_time
                 reset = False
                 if self._reset_pending:
                     if s.fault_bits:

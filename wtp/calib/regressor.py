@@ -27,12 +27,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wtp._jit import kernel
+
 __all__ = [
     "PHI_NAMES",
     "InertialParameters",
     "regressor",
     "regressor_stack",
     "load_wrench",
+    "load_wrench_into",
     "phi_from_parameters",
     "parameters_from_phi",
     "pseudo_inertia",
@@ -167,8 +170,8 @@ def regressor_stack(a, alpha, omega, g) -> np.ndarray:
 def load_wrench(phi, a, alpha, omega, g) -> np.ndarray:
     """The non-contact load the tool puts on the sensor, ``−V(a, α, ω, g) φ``.
 
-    Cheap for one sample (scalar arithmetic, one small array out): meant for
-    the control cycle.
+    One sample (for batches use :func:`regressor`); the control cycle's
+    compensation kernel runs the same kernel, :func:`load_wrench_into`.
 
     Args:
         phi: (10,) inertial parameters (see module docstring).
@@ -177,10 +180,30 @@ def load_wrench(phi, a, alpha, omega, g) -> np.ndarray:
     Returns:
         (6,) load wrench [N, N·m] in the sensor frame, load convention.
     """
-    m, hx, hy, hz, ixx, ixy, ixz, iyy, iyz, izz = (float(x) for x in phi)
-    ax, ay, az = float(a[0]) - float(g[0]), float(a[1]) - float(g[1]), float(a[2]) - float(g[2])
-    bx, by, bz = float(alpha[0]), float(alpha[1]), float(alpha[2])
-    wx, wy, wz = float(omega[0]), float(omega[1]), float(omega[2])
+    out = np.empty(6)
+    load_wrench_into(np.ascontiguousarray(phi, dtype=float),
+                     float(a[0]) - float(g[0]), float(a[1]) - float(g[1]),
+                     float(a[2]) - float(g[2]), float(alpha[0]), float(alpha[1]),
+                     float(alpha[2]), float(omega[0]), float(omega[1]), float(omega[2]), out, 0)
+    return out
+
+
+@kernel
+def load_wrench_into(phi, ax, ay, az, bx, by, bz, wx, wy, wz, out, at):
+    """``−V φ`` of one sample into ``out[at:at + 6]`` (a kernel).
+
+    Args:
+        phi: (10,) float64 inertial parameters (it may be a slice of a
+            caller's parameter array).
+        ax, ay, az: ``a − g``, sensor frame [m/s²].
+        bx, by, bz: α; wx, wy, wz: ω (sensor frame).
+        out, at: where the (6,) load wrench goes [N, N·m].
+
+    Returns:
+        0.
+    """
+    m, hx, hy, hz = phi[0], phi[1], phi[2], phi[3]
+    ixx, ixy, ixz, iyy, iyz, izz = phi[4], phi[5], phi[6], phi[7], phi[8], phi[9]
     # (α× + ω×ω×) h = α × h + ω × (ω × h)
     wh_x, wh_y, wh_z = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
     fx = m * ax + (by * hz - bz * hy) + (wy * wh_z - wz * wh_y)
@@ -193,7 +216,13 @@ def load_wrench(phi, a, alpha, omega, g) -> np.ndarray:
     tx = (ixx * bx + ixy * by + ixz * bz) + (wy * iw_z - wz * iw_y) + (hy * az - hz * ay)
     ty = (ixy * bx + iyy * by + iyz * bz) + (wz * iw_x - wx * iw_z) + (hz * ax - hx * az)
     tz = (ixz * bx + iyz * by + izz * bz) + (wx * iw_y - wy * iw_x) + (hx * ay - hy * ax)
-    return np.array([-fx, -fy, -fz, -tx, -ty, -tz])
+    out[at] = -fx
+    out[at + 1] = -fy
+    out[at + 2] = -fz
+    out[at + 3] = -tx
+    out[at + 4] = -ty
+    out[at + 5] = -tz
+    return 0
 
 
 def _steiner(mass: float, com: np.ndarray) -> np.ndarray:

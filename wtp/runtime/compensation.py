@@ -83,6 +83,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wtp._jit import kernel
+from wtp.calib.regressor import load_wrench_into
 from wtp.frames import check_rotation
 
 if TYPE_CHECKING:  # the profile dataclasses are an edge layer: types only
@@ -209,35 +210,16 @@ def compensate(params, raw6, bRs, a3, alpha3, omega3, g3, out):
     gsx = r00 * gx + r10 * gy + r20 * gz
     gsy = r01 * gx + r11 * gy + r21 * gz
     gsz = r02 * gx + r12 * gy + r22 * gz
-    # −V(a, α, ω, g)·φ: the arithmetic of wtp.calib.regressor.load_wrench,
-    # term for term
-    m = params[P_PHI]
-    hx, hy, hz = params[P_PHI + 1], params[P_PHI + 2], params[P_PHI + 3]
-    ixx, ixy, ixz = params[P_PHI + 4], params[P_PHI + 5], params[P_PHI + 6]
-    iyy, iyz, izz = params[P_PHI + 7], params[P_PHI + 8], params[P_PHI + 9]
+    # −V(a, α, ω, g)·φ (wtp.calib.regressor's kernel)
     if params[P_MODEL] == MODEL_STATIC:
-        ax, ay, az = 0.0 - gsx, 0.0 - gsy, 0.0 - gsz
-        bx = by = bz = wx = wy = wz = 0.0
+        load_wrench_into(params[P_PHI:P_PHI + 10], 0.0 - gsx, 0.0 - gsy, 0.0 - gsz,
+                         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, out, O_LOAD)
     else:
-        ax, ay, az = a3[0] - gsx, a3[1] - gsy, a3[2] - gsz
-        bx, by, bz = alpha3[0], alpha3[1], alpha3[2]
-        wx, wy, wz = omega3[0], omega3[1], omega3[2]
-    wh_x, wh_y, wh_z = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
-    lfx = m * ax + (by * hz - bz * hy) + (wy * wh_z - wz * wh_y)
-    lfy = m * ay + (bz * hx - bx * hz) + (wz * wh_x - wx * wh_z)
-    lfz = m * az + (bx * hy - by * hx) + (wx * wh_y - wy * wh_x)
-    iw_x = ixx * wx + ixy * wy + ixz * wz
-    iw_y = ixy * wx + iyy * wy + iyz * wz
-    iw_z = ixz * wx + iyz * wy + izz * wz
-    ltx = (ixx * bx + ixy * by + ixz * bz) + (wy * iw_z - wz * iw_y) + (hy * az - hz * ay)
-    lty = (ixy * bx + iyy * by + iyz * bz) + (wz * iw_x - wx * iw_z) + (hz * ax - hx * az)
-    ltz = (ixz * bx + iyz * by + izz * bz) + (wx * iw_y - wy * iw_x) + (hx * ay - hy * ax)
-    out[O_LOAD] = -lfx
-    out[O_LOAD + 1] = -lfy
-    out[O_LOAD + 2] = -lfz
-    out[O_LOAD + 3] = -ltx
-    out[O_LOAD + 4] = -lty
-    out[O_LOAD + 5] = -ltz
+        load_wrench_into(params[P_PHI:P_PHI + 10], a3[0] - gsx, a3[1] - gsy, a3[2] - gsz,
+                         alpha3[0], alpha3[1], alpha3[2], omega3[0], omega3[1], omega3[2],
+                         out, O_LOAD)
+    lfx, lfy, lfz = -out[O_LOAD], -out[O_LOAD + 1], -out[O_LOAD + 2]
+    ltx, lty, ltz = -out[O_LOAD + 3], -out[O_LOAD + 4], -out[O_LOAD + 5]
     fx = raw6[0] - params[P_BIAS] - (-lfx)
     fy = raw6[1] - params[P_BIAS + 1] - (-lfy)
     fz = raw6[2] - params[P_BIAS + 2] - (-lfz)

@@ -42,9 +42,16 @@ Parts (each a key of the JSON object):
   hand on a spring-damper pulling +x (stable: no oscillation or
   sensor-range stop, no FAULT, bounded motion).
 
+``--realtime`` runs the loop as ``wtp teach --realtime`` does: SCHED_FIFO and
+locked memory when permitted, the loop's thread on a CPU apart from the
+recorder's process, and (sim runs) the simulator's clocks real-time too;
+what was applied is in the JSON (``cycle_realtime``, ``cpus``,
+``sim_runs[].realtime``).
+
 Usage::
 
-    python benchmarks/loop.py [--quick] [--parts cycle,sim,compensation,mass]
+    python benchmarks/loop.py [--quick] [--realtime] [--parts cycle,sim,compensation,mass]
+                              [--robots ga2000-example,kuka-kr6-r900]
 """
 
 from __future__ import annotations

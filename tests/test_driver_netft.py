@@ -259,3 +259,29 @@ def test_factory_reads_the_profile_link():
         bad = dataclasses.replace(profile, link=dataclasses.replace(link, protocol="can"))
         with pytest.raises(DriverError, match="not supported"):
             open_sensor_driver(bad)
+
+
+def test_the_newest_record_survives_the_datagrams_drained_after_it():
+    """Older records are only checked, the newest is parsed: it must come
+    back intact however many late, malformed or foreign datagrams follow."""
+    from wtp.drivers.netft import NetFTDriver, encode_record
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as box, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        box.bind(("127.0.0.1", 0))
+        stranger.bind(("127.0.0.1", 0))
+        config = NetFTConfig(1e6, 1e6, "N", "N-m", "test", "T1")
+        with NetFTDriver("127.0.0.1", box.getsockname()[1], config=config) as drv:
+            to = drv.address
+            for k in range(1, 6):
+                box.sendto(bytes(encode_record(k, 10 * k, 0, [k, -k, 2 * k, 0, 0, k])), to)
+            box.sendto(bytes(encode_record(3, 30, 0, [9] * 6)), to)     # out of order
+            box.sendto(b"\x00" * 7, to)                                # malformed
+            stranger.sendto(bytes(encode_record(99, 990, 0, [7] * 6)), to)
+            time.sleep(0.05)
+            s = drv.receive(time.monotonic() + 0.5)
+            assert (s.rdt_seq, s.ft_seq, s.counts) == (5, 50, (5, -5, 10, 0, 0, 5))
+            assert s.wrench[:3] == pytest.approx((5e-6, -5e-6, 10e-6))
+            st = drv.stats
+            assert (st.received, st.late, st.out_of_order, st.malformed, st.wrong_source) == \
+                (5, 4, 1, 1, 1)

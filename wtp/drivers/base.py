@@ -223,6 +223,8 @@ class DatagramDriver:
             (self.peer_host, self.peer_port) if self.peer_port else None)
         self._buffer = bytearray(buffer_size)
         self._view = memoryview(self._buffer)
+        self._spare = bytearray(buffer_size) if self._lazy else self._buffer
+        self._spare_view = memoryview(self._spare)
         self._max_drain = max_drain
         self._closed = False
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -299,7 +301,10 @@ class DatagramDriver:
         if self._closed:
             raise DriverError("receive() on a closed driver")
         sock = self._sock
-        view = self._view
+        buf, view = self._buffer, self._view
+        # lazy drivers keep the newest valid datagram in one buffer and read
+        # the next into the other, so nothing is copied
+        spare, spare_view = self._spare, self._spare_view
         stats = self.stats
         newest = None
         peer_host = self.peer_host
@@ -308,7 +313,7 @@ class DatagramDriver:
         drained = 0
         while True:
             try:
-                nbytes, source = sock.recvfrom_into(self._buffer)
+                nbytes, source = sock.recvfrom_into(buf)
             except BlockingIOError:
                 if newest is not None:
                     return self._parse(*newest) if lazy else newest
@@ -333,7 +338,7 @@ class DatagramDriver:
                 try:
                     if lazy:
                         accepted = self._check(view, nbytes)
-                        message = (memoryview(bytes(view[:nbytes])), nbytes, recv_time)
+                        message = (view, nbytes, recv_time)
                     else:
                         message = self._parse(view, nbytes, recv_time)
                         accepted = self._accept(message)
@@ -347,6 +352,9 @@ class DatagramDriver:
                         if newest is not None:
                             stats.late += 1
                         newest = message
+                        if lazy:
+                            buf, spare = spare, buf
+                            view, spare_view = spare_view, view
             drained += 1
             if drained >= self._max_drain and newest is not None:
                 return self._parse(*newest) if lazy else newest

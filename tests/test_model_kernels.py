@@ -24,19 +24,15 @@ from wtp.frames import matrix_from_rpy, transform
 from wtp.model import JointMap, OPWKinematics, RobotModel
 from wtp.model import joints as jm_mod
 from wtp.model import kinematics as kin_mod
-from wtp.model.opw_table import OPW_GROUPS, OPW_TABLE, TYPICAL_LOWER_DEG, TYPICAL_UPPER_DEG
+from wtp.model.opw_table import TYPICAL_LOWER_DEG, TYPICAL_UPPER_DEG
 from wtp.profiles import JointMapParameters, OPWParameters
 
 py_opw = pytest.importorskip("py_opw_kinematics")
 
+from test_kinematics import table_params  # noqa: E402 - after the skip, as that module needs it
+
 LOWER = np.radians(TYPICAL_LOWER_DEG)
 UPPER = np.radians(TYPICAL_UPPER_DEG)
-
-
-def table_params(name: str) -> OPWParameters:
-    a1, a2, b, c1, c2, c3, c4, group = OPW_TABLE[name]
-    offsets, signs = OPW_GROUPS[group]
-    return OPWParameters(a1, a2, b, c1, c2, c3, c4, np.array(offsets), np.array(signs, float))
 
 
 def oracle(params: OPWParameters):

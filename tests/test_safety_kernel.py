@@ -29,31 +29,9 @@ from wtp.runtime.safety import (
     safety_step,
 )
 
-RATE = 250.0
-TH = SafetyThresholds(
-    rate_hz=RATE, max_force=100.0, max_torque=10.0,
-    force_range=np.array([145.0, 145.0, 290.0]), torque_range=np.full(3, 5.0),
-    joint_lower=np.full(6, -2.0), joint_upper=np.full(6, 2.0), joint_margin=0.1,
-    workspace_min=np.array([-1.0, -1.0, 0.0]), workspace_max=np.array([1.0, 1.0, 1.5]))
+from test_safety import RATE, TH, guiding, nominal  # the supervisor tests' fixtures
+
 BARE = SafetyThresholds(rate_hz=RATE)  # no ranges, joint limits or workspace
-
-
-def nominal(**kw) -> SafetyInputs:
-    s = SafetyInputs(deadman=True, wrench_age=0.001, raw_wrench=(1.0, 2.0, -20.0, 0.1, 0.1, 0.0),
-                     joint_candidate=(0.0,) * 6, joint_previous=(0.0,) * 6,
-                     tcp_candidate=(0.5, 0.0, 0.5), tcp_previous=(0.5, 0.0, 0.5),
-                     manipulability=0.05, manipulability_previous=0.05)
-    for k, v in kw.items():
-        setattr(s, k, v)
-    return s
-
-
-def guiding(th=TH) -> SafetySupervisor:
-    sup = SafetySupervisor(th)
-    sup.arm(zeroed=True, gravity_check_ok=True)
-    sup.step(nominal(deadman=False))
-    assert sup.step(nominal()).state is SafetyState.GUIDING
-    return sup
 
 
 # ---------------------------------------------------------------- layouts
